@@ -1,0 +1,1 @@
+"""Thin rclpy nodes of the procan_ros graph (one node per module)."""
