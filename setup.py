@@ -4,7 +4,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "procan_ros"
-NODES = ["world", "servo_driver", "detector", "range_fusion", "controller", "recorder", "player"]
+NODES = ["world", "servo_driver", "recorder", "player", "scripted_motion"]
+PENDING = ["detector", "range_fusion", "controller"]
 
 
 def share(sub, pattern):
@@ -21,7 +22,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         *share("config", "config/*.*"),
         *share("config/scenarios", "config/scenarios/*.yaml"),
-        *share("urdf", "urdf/*.urdf"),
+        *share("urdf", "urdf/*.*"),
         *share("bags", "bags/*"),
     ],
     install_requires=["setuptools"],
@@ -32,7 +33,8 @@ setup(
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={
-        "console_scripts": [f"{n} = {PACKAGE}.nodes.pending:{n}" for n in NODES]
+        "console_scripts": [f"{n} = {PACKAGE}.nodes.{n}:main" for n in NODES]
+        + [f"{n} = {PACKAGE}.nodes.pending:{n}" for n in PENDING]
         + [f"procan = {PACKAGE}.cli:main"],
     },
 )

@@ -53,7 +53,7 @@ end_effector:
 # Named joint poses j1..j6, rad.
 poses:
   zero: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-  stowed: [0.0, 2.6, 2.6, 0.0, 0.0, 0.0]
+  stowed: [0.0, 2.6, 2.6, 1.5708, 0.0, 0.0]   # folded over the base, tool to +y, clear of the targets
   extended: [0.0, 0.7854, 0.0, 0.0, 0.0, 0.0]
 
 # The study's target: a 1U CubeSat.

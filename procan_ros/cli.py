@@ -1,27 +1,33 @@
 """The ``procan`` command line: what a user runs.
 
-Subcommands so far:
-  procan validate      check the free-floating dynamics model against PyBullet (prints figures)
-  procan urdf          regenerate urdf/*.urdf from config/robot.yaml
-  procan scenarios     list the shipped scenarios
-The graph runner (``procan run``), ``replay`` and ``report`` arrive with the world issue.
+  procan run [--scenario NAME_OR_YAML] [--out DIR]   spawn the graph, run to the end, record, summarize
+  procan replay BAG [--rate R] [--topics ..]          play a bag onto its topics (the player node)
+  procan report BAG_OR_RUN_DIR                        summary of a recorded run
+  procan scenarios                                    list the shipped scenarios
+  procan validate                                     the dynamics model checked against PyBullet
+  procan urdf                                         regenerate urdf/* from config/robot.yaml
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 
 def _cmd_urdf(args) -> int:
     from procan_ros.robot_config import load_robot_config
-    from procan_ros.urdf_builder import build_cubesat_urdf, build_robot_urdf
+    from procan_ros.urdf_builder import (CUBESAT_MESH, build_cubesat_urdf, build_robot_urdf,
+                                         build_unit_cube_obj)
 
     cfg = load_robot_config(args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "procan.urdf").write_text(build_robot_urdf(cfg))
     (out / "cubesat_1u.urdf").write_text(build_cubesat_urdf(cfg))
+    (out / CUBESAT_MESH).write_text(build_unit_cube_obj())
     print(f"wrote {out / 'procan.urdf'} and {out / 'cubesat_1u.urdf'}")
     return 0
 
@@ -33,17 +39,127 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_scenarios(args) -> int:
-    from procan_ros.resources import config_path
+    from procan_ros.scenario import list_scenarios, load_scenario
 
-    names = sorted(p.stem for p in config_path("scenarios").glob("*.yaml"))
-    print("\n".join(names) if names else "(no scenarios shipped yet)")
+    for name in list_scenarios():
+        sc = load_scenario(name)
+        print(f"{name:<8} target {np.round(sc.target_position, 3).tolist()} m, base {sc.base_mass_label}, "
+              f"study: {sc.study.get('outcome', '?')}")
     return 0
+
+
+def parse_overrides(items) -> dict:
+    """['world.camera.rate_hz=5', ...] -> {'world': {'camera.rate_hz': 5}} (values parsed as YAML)."""
+    import yaml
+
+    out: dict = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        node, dot, param = key.partition(".")
+        if not sep or not dot or not param:
+            raise ValueError(f"--set expects NODE.PARAM=VALUE, got {item!r}")
+        out.setdefault(node, {})[param] = yaml.safe_load(value)
+    return out
+
+
+def _print_summary(summary: dict) -> None:
+    keys = ("scenario", "captured", "time_to_capture_s", "final_tcp_error_m", "base_displacement_max_m",
+            "base_attitude_max_rad", "joint_torque_max_nm", "joint_speed_max_rad_s", "energy_mah",
+            "energy_j", "collisions", "sim_time_s", "wall_time_s", "final_phase", "error")
+    for k in keys:
+        if k in summary:
+            v = summary[k]
+            if isinstance(v, float):
+                v = round(v, 4)
+            elif isinstance(v, dict):
+                v = {kk: round(vv, 4) if isinstance(vv, float) else vv for kk, vv in v.items()}
+            print(f"  {k:<24} {v}")
+
+
+def _cmd_run(args) -> int:
+    from procan_ros.graph_runner import GraphRunner, RunError, RunOptions
+    from procan_ros.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)  # errors before any node starts
+    opts = RunOptions(commander=args.commander, lockstep=args.lockstep, real_time_factor=args.rtf,
+                      time_limit_s=args.time_limit, image_max_rate_hz=args.image_rate,
+                      overrides=parse_overrides(args.set))
+    runner = GraphRunner(scenario, Path(args.out) if args.out else None, opts)
+    print(f"procan run: scenario {scenario.name} -> {runner.run_dir}")
+    try:
+        summary = runner.run()
+    except RunError as exc:
+        print(f"procan run: error: {exc}", file=sys.stderr)
+        print(f"(run directory kept: {runner.run_dir})", file=sys.stderr)
+        return 1
+    print(f"procan run: done ({runner.run_dir / 'summary.json'})")
+    _print_summary(summary)
+    return 0
+
+
+def _cmd_report(args) -> int:
+    import json
+
+    from procan_ros.run_summary import summarize
+    from procan_ros.scenario import load_scenario
+
+    path = Path(args.path)
+    bag = path / "bag" if (path / "bag").is_dir() else path
+    scenario = None
+    saved = path / "summary.json"
+    if saved.is_file():
+        name = json.loads(saved.read_text()).get("scenario")
+        scenario = load_scenario(name) if name else None
+    elif args.scenario:
+        scenario = load_scenario(args.scenario)
+    _print_summary(summarize(bag, scenario))
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    import subprocess
+
+    from procan_ros import ros_env
+
+    ros_args = ["--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={args.rate}",
+                "-p", f"start_offset_s:={args.start}", "-p", f"loop:={str(args.loop).lower()}",
+                "-p", f"publish_clock:={str(args.clock).lower()}"]
+    if args.topics:
+        ros_args += ["-p", "topics:=[" + ",".join(args.topics) + "]"]
+    env = None
+    if "ROS_DOMAIN_ID" not in os.environ:
+        print("procan replay: ROS_DOMAIN_ID is not set: using 0 on localhost", file=sys.stderr)
+    env = ros_env.isolated_environment(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    return subprocess.call([sys.executable, "-m", "procan_ros.nodes.player", *ros_args], env=env)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="procan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="run a capture scenario with the whole graph")
+    p.add_argument("--scenario", default="exp2_1", help="scenario name or YAML path (default exp2_1)")
+    p.add_argument("--out", default=None, help="run directory (default runs/<scenario>-<time>)")
+    p.add_argument("--commander", default="scripted_motion",
+                   help="node sending /controller/commands (default: scripted_motion until the controller exists)")
+    p.add_argument("--lockstep", action="store_true", help="deterministic lock-step world")
+    p.add_argument("--rtf", type=float, default=None, help="real-time factor (0: as fast as possible)")
+    p.add_argument("--time-limit", type=float, default=None, help="sim-time limit (s), default the scenario's")
+    p.add_argument("--image-rate", type=float, default=0.0, help="record images at most at this rate (Hz)")
+    p.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="parameter override")
+    p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("replay", help="play a bag onto its topics")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=float, default=1.0)
+    p.add_argument("--start", type=float, default=0.0, help="start offset (s)")
+    p.add_argument("--topics", nargs="*", default=None)
+    p.add_argument("--loop", action="store_true")
+    p.add_argument("--clock", action="store_true", help="publish /clock from the bag")
+    p.set_defaults(func=_cmd_replay)
+    p = sub.add_parser("report", help="summary of a recorded run")
+    p.add_argument("path", help="run directory or bag directory")
+    p.add_argument("--scenario", default=None, help="scenario of a bare bag (for the TCP error)")
+    p.set_defaults(func=_cmd_report)
     p = sub.add_parser("validate", help="check the dynamics model against PyBullet")
     p.add_argument("--quick", action="store_true", help="fewer samples (for smoke tests)")
     p.set_defaults(func=_cmd_validate)

@@ -55,3 +55,26 @@ def apply_to_current_process(domain_id: int) -> None:
 
 def profile_path() -> Path:
     return config_path(FASTDDS_PROFILE)
+
+
+def owned_shm_segments(pid: int):
+    """Fast DDS shared-memory segments a process owns (it holds their ``<segment>_el`` lock open).
+    Read them before killing a process hard: a SIGKILLed process cannot remove its segments."""
+    owned = []
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return owned
+    for fd in fds:
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("/dev/shm/fastrtps_") and target.endswith("_el"):
+            owned += [Path(target), Path(target[:-3])]
+    return owned
+
+
+def remove_segments(paths) -> None:
+    for path in paths:
+        Path(path).unlink(missing_ok=True)

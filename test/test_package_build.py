@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ["world", "servo_driver", "detector", "range_fusion", "controller", "recorder",
-               "player", "procan"]
+               "player", "scripted_motion", "procan"]
 IGNORE = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "runs",
                                 "__pycache__", "*.egg-info", ".pytest_cache")
 

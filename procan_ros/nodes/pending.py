@@ -8,10 +8,6 @@ from __future__ import annotations
 import sys
 
 PENDING = {
-    "world": "PyBullet zero-gravity world (issue: the running graph)",
-    "servo_driver": "joint commands -> servo pulse widths, watchdog, power model (issue: the running graph)",
-    "recorder": "rosbag2/MCAP recorder of every topic (issue: the running graph)",
-    "player": "bag player with original timing (issue: the running graph)",
     "detector": "YOLO-style CubeSat detector (issue: the detector)",
     "range_fusion": "camera bearing + laser range fusion (issue: range fusion)",
     "controller": "GJM-based capture controller (issue: capture)",
@@ -22,22 +18,6 @@ def _pending(name: str) -> int:
     print(f"usage: ros2 run procan_ros {name} [--ros-args ...]\n"
           f"procan_ros {name}: not implemented yet: {PENDING[name]}.", file=sys.stderr)
     return 2
-
-
-def world() -> int:
-    return _pending("world")
-
-
-def servo_driver() -> int:
-    return _pending("servo_driver")
-
-
-def recorder() -> int:
-    return _pending("recorder")
-
-
-def player() -> int:
-    return _pending("player")
 
 
 def detector() -> int:

@@ -1,0 +1,15 @@
+# Study experiment 3 (PROCAN.md §7). CubeSat centre relative to the base centroid at t = 0.
+name: exp3
+target:
+  position_m: [-0.1, 0.0, 0.4]          # in base_link (= world at t = 0)
+  rpy_deg: [0, 0, 0]
+  linear_velocity_m_s: [0.0, 0.0, 0.0]
+  angular_velocity_rad_s: [0.0, 0.0, 0.0]
+base_mass: heavy              # preset (light/heavy) or kg
+initial_joints: [3.14, 2.6, 2.6, 1.5708, 0.0, 0.0]   # rad; the `stowed` pose, J1 turned to 3.14 rad
+time_limit_s: 120.0
+sensors: {}                        # overrides of config/world.yaml sensor noise (see scenario.py)
+study:
+  outcome: "captured (J1 starts at 3.14 rad)"
+  captured: true
+  time_s: 53.9

@@ -1,0 +1,26 @@
+# Defaults of the PyBullet world (a scenario's `sensors:` section overrides sensor values).
+physics:
+  time_step_s: 0.001              # 1 kHz (the study used 0.005)
+  control_period_s: 0.02          # world publishes joint states / odom and consumes pulses at 50 Hz
+  real_time_factor: 1.0           # 0 = as fast as possible
+  lockstep: false                 # advance a control period only after its servo pulses arrived
+  lockstep_timeout_s: 5.0         # wall time to wait for a period's pulses before stepping anyway
+camera:
+  rate_hz: 15.0
+  width: 853
+  height: 480
+  fov_diagonal_deg: 90.0          # C930e: 90 degrees treated as diagonal FOV
+  near_m: 0.01
+  far_m: 5.0
+  pixel_noise_std: 2.0            # additive Gaussian noise, 8-bit levels
+  frame_drop_prob: 0.0
+laser:
+  rate_hz: 25.0
+  min_range_m: 0.02
+  max_range_m: 2.0
+  noise_std_m: 0.002
+  dropout_prob: 0.02              # a dropout publishes NaN (REP-117: erroneous reading)
+joint_noise_std_rad: 0.0
+capture:
+  tolerance_m: 0.03               # closing the tool locks the CubeSat when its centre is this close to the TCP
+seed: 1

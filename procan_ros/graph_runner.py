@@ -1,0 +1,264 @@
+"""``procan run``: spawn the graph of a scenario (each node its own process, as ros2 launch would),
+run it to the end, record it, and write the run directory.
+
+Each child runs ``python -m procan_ros.nodes.<node> --ros-args --params-file <run>/params/<node>.yaml``
+in the isolated DDS environment of :mod:`procan_ros.ros_env` (a reserved ROS_DOMAIN_ID,
+localhost discovery, the shared-memory profile), with ``use_sim_time`` (the world is the clock).
+The run ends at /controller/phase DONE or ABORT, at the scenario's time limit (sim time), or when
+a child dies early (then with an error naming it and its last log lines). Children are stopped
+with SIGINT (the recorder last, so the bag is closed properly) and killed only if they hang.
+
+Run directory: ``bag/`` (rosbag2 + MCAP), ``summary.json``, ``logs/<node>.log``, ``params/``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+import yaml
+
+from procan_ros import ros_env
+from procan_ros.robot_config import ConfigError
+from procan_ros.run_summary import summarize
+from procan_ros.scenario import Scenario
+
+STOP_ORDER = ("commander", "servo_driver", "world", "recorder")
+
+
+class RunError(RuntimeError):
+    """The run could not complete (a child died, a node failed to start)."""
+
+
+@dataclass
+class NodeSpec:
+    name: str                 # process name in the run (logs/<name>.log)
+    module: str               # procan_ros.nodes.<module>
+    node_name: str            # ROS node name (params file key)
+    params: Dict = field(default_factory=dict)
+
+
+@dataclass
+class RunOptions:
+    commander: str = "scripted_motion"     # the node that sends /controller/commands
+    lockstep: bool = False
+    real_time_factor: Optional[float] = None
+    time_limit_s: Optional[float] = None
+    image_max_rate_hz: float = 0.0
+    overrides: Dict[str, Dict] = field(default_factory=dict)  # node -> {param: value}
+    wall_timeout_s: Optional[float] = None
+    progress: Optional[bool] = None         # None: only on a terminal
+
+
+def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]:
+    """The nodes of a run and their parameters (config defaults merged with the scenario)."""
+    # /joint_states subscribers before t = 0: recorder, servo_driver, commander, the runner's monitor
+    world = {"scenario": str(scenario.path), "startup.min_subscribers": 4}
+    if opts.lockstep:
+        world["physics.lockstep"] = True
+    if opts.real_time_factor is not None:
+        world["physics.real_time_factor"] = float(opts.real_time_factor)
+    recorder = {"output": str(run_dir / "bag"), "image_max_rate_hz": float(opts.image_max_rate_hz)}
+    specs = [NodeSpec("recorder", "recorder", "recorder", recorder),
+             NodeSpec("servo_driver", "servo_driver", "servo_driver", {}),
+             NodeSpec("commander", opts.commander, opts.commander, {}),
+             NodeSpec("world", "world", "world", world)]
+    for spec in specs:
+        spec.params.update(opts.overrides.get(spec.name, {}))
+        spec.params.update(opts.overrides.get(spec.node_name, {}))
+    return specs
+
+
+def _plain(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class GraphRunner:
+    def __init__(self, scenario: Scenario, out: Optional[Path] = None, opts: Optional[RunOptions] = None):
+        self.scenario = scenario
+        self.opts = opts or RunOptions()
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        self.run_dir = Path(out) if out else Path("runs") / f"{scenario.name}-{stamp}"
+        if self.run_dir.exists() and any(self.run_dir.iterdir()):
+            raise ConfigError(f"run directory {self.run_dir} exists and is not empty")
+        self.time_limit = float(self.opts.time_limit_s or scenario.time_limit)
+        self.procs: Dict[str, subprocess.Popen] = {}
+        self.logs: Dict[str, Path] = {}
+        self.progress = sys.stdout.isatty() if self.opts.progress is None else self.opts.progress
+
+    # ------------------------------------------------------------------ start
+    def _start(self, spec: NodeSpec, env: Dict[str, str]) -> None:
+        params_dir = self.run_dir / "params"
+        params_dir.mkdir(parents=True, exist_ok=True)
+        params = {"use_sim_time": spec.name != "world", **spec.params}
+        pfile = params_dir / f"{spec.name}.yaml"
+        pfile.write_text(yaml.safe_dump({spec.node_name: {"ros__parameters":
+                                                          {k: _plain(v) for k, v in params.items()}}}))
+        log = self.run_dir / "logs" / f"{spec.name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        self.logs[spec.name] = log
+        cmd = [sys.executable, "-m", f"procan_ros.nodes.{spec.module}", "--ros-args",
+               "--params-file", str(pfile)]
+        self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
+                                                 stdout=open(log, "w"), stderr=subprocess.STDOUT)
+
+    def last_log_lines(self, name: str, n: int = 12) -> str:
+        try:
+            lines = self.logs[name].read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+    # ---------------------------------------------------------------- monitor
+    def run(self) -> Dict:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        wall0 = time.monotonic()
+        error: Optional[str] = None
+        with ros_env.reserved_domain() as domain:
+            env = ros_env.isolated_environment(domain)
+            env["PYTHONPATH"] = os.pathsep.join(
+                [str(Path(__file__).resolve().parent.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+            ros_env.apply_to_current_process(domain)
+            specs = graph(self.scenario, self.run_dir, self.opts)
+            monitor = _Monitor(self.scenario)
+            try:
+                for spec in specs:
+                    self._start(spec, env)
+                error = self._watch(monitor, wall0)
+            except KeyboardInterrupt:
+                error = "interrupted by the user"
+            finally:
+                self._stop_all()
+                monitor.close()
+                if self.progress:
+                    print()
+        summary = self._summary(time.monotonic() - wall0, error)
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if error:
+            raise RunError(error)
+        return summary
+
+    def _watch(self, monitor: "_Monitor", wall0: float) -> Optional[str]:
+        wall_limit = self.opts.wall_timeout_s or (60.0 + 20.0 * self.time_limit)
+        while True:
+            monitor.spin(0.1)
+            for name, proc in self.procs.items():
+                if proc.poll() is not None:
+                    return (f"node '{name}' exited early with code {proc.returncode}; its last log lines:\n"
+                            f"{self.last_log_lines(name)}")
+            if self.progress:
+                print("\r" + monitor.status_line(), end="", flush=True)
+            if monitor.phase in ("DONE", "ABORT"):
+                return None
+            if monitor.sim_time >= self.time_limit:
+                return None
+            if time.monotonic() - wall0 > wall_limit:
+                return f"wall-clock limit of {wall_limit:.0f} s reached at sim time {monitor.sim_time:.2f} s"
+
+    def _stop_all(self) -> None:
+        for name in STOP_ORDER:
+            proc = self.procs.get(name)
+            if proc is None or proc.poll() is not None:
+                continue
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                owned = ros_env.owned_shm_segments(proc.pid)
+                proc.kill()
+                proc.wait(timeout=10)
+                ros_env.remove_segments(owned)
+
+    def _summary(self, wall: float, error: Optional[str]) -> Dict:
+        s = {"scenario": self.scenario.name}
+        try:
+            s.update(summarize(self.run_dir / "bag", self.scenario, wall))
+        except Exception as exc:  # a run that died before recording anything
+            s.update({"captured": False, "time_to_capture_s": None, "summary_error": str(exc),
+                      "wall_time_s": round(wall, 2)})
+        s["base_mass_kg"] = self.scenario.base_mass
+        s["study"] = self.scenario.study
+        s["commander"] = self.opts.commander
+        s["lockstep"] = self.opts.lockstep
+        s["error"] = error
+        return s
+
+
+class _Monitor:
+    """The runner's own small node: phase, sim time and TCP-target distance for progress."""
+
+    def __init__(self, scenario: Scenario):
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        from procan_ros import dynamics as dyn
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("procan_run_monitor", context=self.context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.phase = None
+        self.sim_time = 0.0
+        self.target = None
+        self.joints = None
+        self.base = None
+        self.dyn = dyn
+        self.model = dyn.build_model(scenario.base_mass)
+        self.data = self.model.createData()
+        self.node.create_subscription(String, "/controller/phase", self._on_phase, latched)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, reliable)
+        self.node.create_subscription(PoseStamped, "/target/ground_truth",
+                                      lambda m: setattr(self, "target", m.pose.position), reliable)
+        self.node.create_subscription(JointState, "/joint_states",
+                                      lambda m: setattr(self, "joints", list(m.position)), reliable)
+        self.node.create_subscription(Odometry, "/base/odom",
+                                      lambda m: setattr(self, "base", m.pose.pose), reliable)
+
+    def _on_phase(self, msg) -> None:
+        self.phase = msg.data
+
+    def _on_clock(self, msg) -> None:
+        self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def spin(self, timeout: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def distance(self) -> Optional[float]:
+        if self.target is None or self.joints is None or self.base is None or len(self.joints) != 6:
+            return None
+        b = self.base
+        q = self.dyn.configuration([b.position.x, b.position.y, b.position.z],
+                                   [b.orientation.x, b.orientation.y, b.orientation.z, b.orientation.w],
+                                   self.joints)
+        tcp = self.dyn.frame_pose(self.model, self.data, q, "tcp").translation
+        return float(np.linalg.norm(np.array([self.target.x, self.target.y, self.target.z]) - tcp))
+
+    def status_line(self) -> str:
+        d = self.distance()
+        dist = f"{d * 100:6.1f} cm" if d is not None else "   --   "
+        return f"sim {self.sim_time:7.2f} s  phase {self.phase or '--':<9} TCP-target {dist}"
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,105 @@
+"""What every procan_ros node shares: parameter declaration with descriptors and start-up
+validation, sim-time stamps, and the Jazzy shutdown pattern (SIGINT/SIGTERM -> final work in
+``finally`` -> destroy -> try_shutdown)."""
+from __future__ import annotations
+
+import math
+import signal
+import sys
+from typing import Callable, Optional
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+
+class ParameterError(ValueError):
+    """A parameter is invalid; the message names it. Nodes exit with status 2."""
+
+
+def declare(node: Node, name: str, default, description: str, read_only: bool = True):
+    """Declare a parameter with a descriptor and return its value, checked against the default's
+    type (an integer is accepted for a float). A wrong type is a ParameterError naming it."""
+    numeric = isinstance(default, float)
+    try:
+        node.declare_parameter(name, default, ParameterDescriptor(
+            description=description, read_only=read_only, dynamic_typing=numeric))
+    except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        raise ParameterError(f"parameter '{name}': {exc}") from None
+    value = node.get_parameter(name).value
+    if numeric:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"parameter '{name}' must be a number, got {value!r}")
+        return float(value)
+    if default is not None and type(value) is not type(default):
+        raise ParameterError(f"parameter '{name}' must be a {type(default).__name__}, got {value!r}")
+    return value
+
+
+def positive(name: str, value, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"parameter '{name}' must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ParameterError(f"parameter '{name}' must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return v
+
+
+def probability(name: str, value) -> float:
+    v = positive(name, value, allow_zero=True)
+    if v > 1:
+        raise ParameterError(f"parameter '{name}' must be within [0, 1], got {value!r}")
+    return v
+
+
+def stamp_from_seconds(t: float):
+    from builtin_interfaces.msg import Time
+    sec = int(math.floor(t))
+    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+
+
+def seconds_from_stamp(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def run(make_node: Callable[[], Node], args=None, loop: Optional[Callable[[Node], None]] = None,
+        on_shutdown: Optional[Callable[[Node], None]] = None) -> int:
+    """Run a node until SIGINT/SIGTERM. ``loop(node)`` replaces spinning when given (it must
+    return when ``rclpy.ok()`` turns false). ``on_shutdown`` may still publish (context valid)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # SIGINT and SIGTERM stop the node (a shell may have started us with SIGINT ignored)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        if loop is not None:
+            loop(node)
+        else:
+            while rclpy.ok():
+                rclpy.spin_once(node, timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    except ParameterError as exc:
+        print(f"[ERROR] {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            if on_shutdown is not None:
+                try:
+                    on_shutdown(node)
+                except Exception as exc:  # keep shutting down
+                    print(f"[WARN] shutdown hook failed: {exc}", file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
+    return code
+
+
+def _raise_interrupt(*_):
+    raise KeyboardInterrupt

@@ -1,0 +1,113 @@
+"""The figures of a run, computed from its bag (``summary.json``; used by ``procan run`` and
+``procan report``). Times are sim time (s) from the bag's receive stamps (the recorder runs on
+/clock); positions m, angles rad, torques N·m, energy mAh and J.
+"""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+from rclpy.serialization import deserialize_message
+from scipy.spatial.transform import Rotation
+
+from procan_ros import dynamics as dyn
+from procan_ros.bag_io import open_reader
+from procan_ros.robot_config import JOINT_NAMES
+
+TOPICS = ["/joint_states", "/base/odom", "/target/ground_truth", "/tool/captured", "/power/battery",
+          "/controller/phase", "/diagnostics", "/clock"]
+
+
+def message_class(msgtype: str):
+    """'sensor_msgs/msg/JointState' -> the rclpy message class."""
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def read_series(bag_dir: Path | str) -> Dict[str, List]:
+    """Deserialized messages of the summary topics: topic -> [(t_s, msg)] in time order."""
+    reader = open_reader(bag_dir)
+    types = {name: message_class(info.msgtype) for name, info in reader.topics.items() if name in TOPICS}
+    out: Dict[str, List] = {t: [] for t in TOPICS}
+    for m in reader.messages([t for t in TOPICS if t in types]):
+        out[m.topic].append((m.timestamp_ns * 1e-9, deserialize_message(m.data, types[m.topic])))
+    return out
+
+
+def _diag_value(series, name: str, key: str) -> Optional[str]:
+    value = None
+    for _, msg in series:
+        for status in msg.status:
+            if status.name == name:
+                for kv in status.values:
+                    if kv.key == key:
+                        value = kv.value
+    return value
+
+
+def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] = None) -> Dict:
+    """The INTERFACES.md summary of a run from its bag."""
+    s = read_series(bag_dir)
+    joints = s["/joint_states"]
+    odom = s["/base/odom"]
+    summary: Dict = {"scenario": getattr(scenario, "name", None)}
+    captured_times = [t for t, m in s["/tool/captured"] if m.data]
+    summary["captured"] = bool(captured_times)
+    summary["time_to_capture_s"] = round(captured_times[0], 3) if captured_times else None
+    phases = [(round(t, 3), m.data) for t, m in s["/controller/phase"]]
+    summary["phases"] = phases
+    summary["final_phase"] = phases[-1][1] if phases else None
+
+    if odom:
+        pos = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z]
+                        for _, m in odom])
+        quat = np.array([[m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                          m.pose.pose.orientation.z, m.pose.pose.orientation.w] for _, m in odom])
+        disp = np.linalg.norm(pos - pos[0], axis=1)
+        summary["base_displacement_max_m"] = float(disp.max())
+        summary["base_displacement_max_axis_m"] = dict(zip("xyz", np.abs(pos - pos[0]).max(axis=0).tolist()))
+        euler = Rotation.from_quat(quat).as_euler("xyz")  # α, β, γ about the inertial X, Y, Z
+        summary["base_attitude_max_rad"] = dict(zip(("alpha", "beta", "gamma"),
+                                                     np.abs(euler).max(axis=0).tolist()))
+    if joints:
+        eff = np.array([m.effort for _, m in joints])
+        vel = np.array([m.velocity for _, m in joints])
+        summary["joint_torque_max_nm"] = dict(zip(JOINT_NAMES, np.abs(eff).max(axis=0).tolist()))
+        summary["joint_speed_max_rad_s"] = dict(zip(JOINT_NAMES, np.abs(vel).max(axis=0).tolist()))
+    battery = s["/power/battery"]
+    if battery:
+        last = battery[-1][1]
+        used_ah = last.capacity - last.charge
+        summary["energy_mah"] = 1000.0 * used_ah
+        summary["energy_j"] = used_ah * 3600.0 * last.voltage
+    else:
+        summary["energy_mah"] = summary["energy_j"] = None
+    collisions = _diag_value(s["/diagnostics"], "world", "collision_events")
+    summary["collisions"] = int(collisions) if collisions is not None else None
+    summary["final_tcp_error_m"] = final_tcp_error(s, scenario)
+    clock = s["/clock"]
+    summary["sim_time_s"] = round(clock[-1][1].clock.sec + clock[-1][1].clock.nanosec * 1e-9, 3) if clock else (
+        round(joints[-1][0], 3) if joints else 0.0)
+    summary["wall_time_s"] = None if wall_time_s is None else round(wall_time_s, 2)
+    summary["messages"] = {t: len(v) for t, v in s.items()}
+    return summary
+
+
+def final_tcp_error(series, scenario) -> Optional[float]:
+    """|CubeSat centre − TCP| (m) at the end, from the last joint state, base pose and ground truth."""
+    if scenario is None or not series["/joint_states"] or not series["/base/odom"] \
+            or not series["/target/ground_truth"]:
+        return None
+    model = dyn.build_model(scenario.base_mass)
+    data = model.createData()
+    js = series["/joint_states"][-1][1]
+    od = series["/base/odom"][-1][1].pose.pose
+    q = dyn.configuration([od.position.x, od.position.y, od.position.z],
+                          [od.orientation.x, od.orientation.y, od.orientation.z, od.orientation.w],
+                          js.position)
+    tcp = dyn.frame_pose(model, data, q, "tcp").translation
+    gt = series["/target/ground_truth"][-1][1].pose.position
+    return float(np.linalg.norm(np.array([gt.x, gt.y, gt.z]) - tcp))
+
