@@ -44,11 +44,11 @@ end_effector:
   camera_offset_m: 0.038       # camera 38 mm in front of the J6 axis, looking along +x
   camera_to_tcp_m: 0.128       # TCP 12.8 cm in front of the camera
   laser_offset_m: [0.038, 0.0, -0.015]   # laser 15 mm below the camera, beam along +x
-  # Capture tool: an open square cage (net frame) around the TCP, collision geometry only.
+  # Capture tool: a square cage of four net panels around the TCP, open at its mouth.
   tool_cage:
     inner_width_m: 0.14
-    bar_m: 0.008
-    depth_end_m: 0.23          # cage bars run from the tool flange to x = 0.23 m
+    bar_m: 0.008               # panel thickness
+    depth_end_m: 0.23          # panels run from the tool flange to x = 0.23 m
 
 # Named joint poses j1..j6, rad.
 poses:

@@ -94,9 +94,9 @@ def load_servo_config(path: Path | str | None = None) -> ServoConfig:
 def angles_to_pulses(cfg: ServoConfig, joint_angles: np.ndarray) -> np.ndarray:
     """Target joint angles (6,) -> quantised pulse widths per channel (n_channels,), µs."""
     raw = cfg.center_us + cfg.us_per_rad * np.asarray(joint_angles, dtype=float)[cfg.channel_joint]
-    raw = np.clip(raw, cfg.min_us, cfg.max_us)
     step = cfg.pwm_step_us
-    return np.round(raw / step) * step
+    counts = np.clip(np.round(raw / step), np.ceil(cfg.min_us / step), np.floor(cfg.max_us / step))
+    return counts * step
 
 
 def pulses_to_angles(cfg: ServoConfig, pulses_us: np.ndarray) -> np.ndarray:

@@ -89,11 +89,17 @@ def _inertial(mass: float, xyz, inertia) -> str:
             f'    </inertial>\n')
 
 
-def _box(xyz, size, material: str | None, rpy=(0, 0, 0)) -> str:
+def _box(xyz, size, material: str | None, rpy=(0, 0, 0), visual: bool = True,
+         collision: bool = True) -> str:
     geom = (f'      <origin xyz="{_v(xyz)}" rpy="{_v(rpy)}"/>\n'
             f'      <geometry><box size="{_v(size)}"/></geometry>\n')
-    visual = f'    <visual>\n{geom}' + (f'      <material name="{material}"/>\n' if material else '') + '    </visual>\n'
-    return visual + f'    <collision>\n{geom}    </collision>\n'
+    out = ""
+    if visual:
+        out += (f'    <visual>\n{geom}' + (f'      <material name="{material}"/>\n' if material else '')
+                + '    </visual>\n')
+    if collision:
+        out += f'    <collision>\n{geom}    </collision>\n'
+    return out
 
 
 def _frame_link(name: str) -> str:
@@ -170,7 +176,10 @@ def build_robot_urdf(cfg: RobotConfig, base_mass: float | None = None) -> str:
 
 
 def _end_effector_geometry(cfg: RobotConfig) -> str:
-    """Camera housing behind the lens plus the open capture cage around the TCP (link6 frame)."""
+    """Camera housing behind the lens plus the capture cage around the TCP (link6 frame): four thin
+    net panels from the tool flange to ``depth_end_m``, open at the mouth (the CubeSat enters
+    along the tool axis; a lateral approach hits a panel). The net is see-through: the panels
+    collide but are not drawn; the camera sees the cage's four edge rods."""
     width = cfg.links["link6"]["width_m"]
     cam_x = cfg.camera_offset
     rear = -width / 2
@@ -183,12 +192,12 @@ def _end_effector_geometry(cfg: RobotConfig) -> str:
     length = cage["depth_end_m"] - tool_x
     mid = tool_x + length / 2
     span = cage["inner_width_m"] + 2 * bar
-    for sy in (-1, 1):
-        for sz in (-1, 1):  # longitudinal bars at the cage's four edges
-            geo += _box((mid, sy * half, sz * half), (length, bar, bar), "tool")
-    for s in (-1, 1):  # square ring at the tool flange
-        geo += _box((tool_x, s * half, 0), (bar, bar, span), "tool")
-        geo += _box((tool_x, 0, s * half), (bar, span, bar), "tool")
+    for s in (-1, 1):  # four net panels (collision): the cage is open only at its mouth
+        geo += _box((mid, s * half, 0), (length, bar, span), None, visual=False)
+        geo += _box((mid, 0, s * half), (length, span, bar), None, visual=False)
+    for sy in (-1, 1):  # what the camera sees of the see-through net: its edge rods
+        for sz in (-1, 1):
+            geo += _box((mid, sy * half, sz * half), (length, bar, bar), "tool", collision=False)
     return geo
 
 

@@ -127,6 +127,10 @@ class ZeroGWorld:
         self._in_contact = False
         self._tcp = self.robot.link_index["tcp"]
         self._link6 = self.robot.link_index["link6"]
+        self.momentum_start = self.momentum()
+        self.momentum_drift = np.zeros(2)       # max |P − P0|, max |L − L0|
+        self.arm_momentum_peak = np.zeros(2)    # max |P_arm|, max |L_arm − c0 × P_arm|
+        self._com0 = self.robot.momentum_and_com()[2]
 
     # ----------------------------------------------------------------- set-up
     def _apply_texture(self) -> None:
@@ -205,6 +209,21 @@ class ZeroGWorld:
     def advance(self, duration: float) -> None:
         for _ in range(max(1, int(round(duration / self.time_step)))):
             self.step()
+        self._track_momentum()
+
+    def _track_momentum(self) -> None:
+        """Momentum bookkeeping (robot + CubeSat), sampled once per :meth:`advance`."""
+        p, l = self.momentum()
+        p0, l0 = self.momentum_start
+        self.momentum_drift = np.maximum(self.momentum_drift,
+                                         [np.linalg.norm(p - p0), np.linalg.norm(l - l0)])
+        pa, la, _, _ = self.robot.momentum_and_com(self.robot.arm_link_indices())
+        self.arm_momentum_peak = np.maximum(self.arm_momentum_peak,
+                                            [np.linalg.norm(pa), np.linalg.norm(la - np.cross(self._com0, pa))])
+
+    def momentum_drift_ratio(self) -> np.ndarray:
+        """Momentum drift relative to the peak arm momentum so far: [linear, angular]."""
+        return self.momentum_drift / np.maximum(self.arm_momentum_peak, 1e-12)
 
     def _track_contacts(self) -> None:
         touching = bool(pybullet.getContactPoints(self.robot.body, self.target,

@@ -155,78 +155,42 @@
       <origin xyz="0.0075 0 0" rpy="0 0 0"/>
       <geometry><box size="0.055 0.04 0.04"/></geometry>
     </collision>
+    <collision>
+      <origin xyz="0.1592 -0.074 0" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.008 0.156"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.1592 0 -0.074" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.156 0.008"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.1592 0.074 0" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.008 0.156"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.1592 0 0.074" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.156 0.008"/></geometry>
+    </collision>
     <visual>
       <origin xyz="0.1592 -0.074 -0.074" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
-    <collision>
-      <origin xyz="0.1592 -0.074 -0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.008"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0.1592 -0.074 0.074" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
-    <collision>
-      <origin xyz="0.1592 -0.074 0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.008"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0.1592 0.074 -0.074" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
-    <collision>
-      <origin xyz="0.1592 0.074 -0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.008"/></geometry>
-    </collision>
     <visual>
       <origin xyz="0.1592 0.074 0.074" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
-    <collision>
-      <origin xyz="0.1592 0.074 0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.008"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="0.0884 -0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.008 0.156"/></geometry>
-      <material name="tool"/>
-    </visual>
-    <collision>
-      <origin xyz="0.0884 -0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.008 0.156"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="0.0884 0 -0.074" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.156 0.008"/></geometry>
-      <material name="tool"/>
-    </visual>
-    <collision>
-      <origin xyz="0.0884 0 -0.074" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.156 0.008"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="0.0884 0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.008 0.156"/></geometry>
-      <material name="tool"/>
-    </visual>
-    <collision>
-      <origin xyz="0.0884 0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.008 0.156"/></geometry>
-    </collision>
-    <visual>
-      <origin xyz="0.0884 0 0.074" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.156 0.008"/></geometry>
-      <material name="tool"/>
-    </visual>
-    <collision>
-      <origin xyz="0.0884 0 0.074" rpy="0 0 0"/>
-      <geometry><box size="0.008 0.156 0.008"/></geometry>
-    </collision>
   </link>
   <joint name="j6" type="revolute">
     <parent link="link5"/>

@@ -211,7 +211,7 @@ class WorldNode(Node):
 
     def publish_diagnostics(self, stamp) -> None:
         w = self.world
-        p, l = w.momentum()
+        ratio = w.momentum_drift_ratio()
         status = DiagnosticStatus(level=DiagnosticStatus.OK, name="world", hardware_id="pybullet",
                                   message="running")
         if self.counts["pulse_rejected"]:
@@ -221,7 +221,12 @@ class WorldNode(Node):
         values.update(sim_time_s=round(w.time, 4), physics_steps=w.steps,
                       collision_events=w.collision_events,
                       capture_attempts=len(w.capture_attempts), captured=w.captured,
-                      linear_momentum=float(np.linalg.norm(p)), angular_momentum=float(np.linalg.norm(l)),
+                      momentum_drift_linear=float(w.momentum_drift[0]),
+                      momentum_drift_angular=float(w.momentum_drift[1]),
+                      peak_arm_linear_momentum=float(w.arm_momentum_peak[0]),
+                      peak_arm_angular_momentum=float(w.arm_momentum_peak[1]),
+                      momentum_drift_ratio_linear=float(ratio[0]),
+                      momentum_drift_ratio_angular=float(ratio[1]),
                       real_time_factor=round(w.time / max(1e-9, time.monotonic() - self.wall_start), 3))
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         self.pub_diag.publish(DiagnosticArray(header=Header(stamp=stamp),

@@ -1,0 +1,98 @@
+"""Servo calibration, plant, power model and the servo driver core (ROS-free)."""
+import numpy as np
+import pytest
+
+from procan_ros.robot_config import load_robot_config
+from procan_ros.servo_driver_core import ServoDriverCore
+from procan_ros.servo_model import (EnergyMeter, angles_to_pulses, battery_current, load_servo_config,
+                                    pulses_to_angles, servo_currents, servo_plant)
+
+SERVO = load_servo_config()
+ROBOT = load_robot_config()
+
+
+def test_pulse_calibration_and_pca9685_quantisation():
+    assert SERVO.n_channels == 8
+    assert SERVO.pwm_step_us == pytest.approx(20000 / 4096)
+    angles = np.array([0.0, 1.0, -1.0, np.pi, -np.pi, 0.3])
+    pulses = angles_to_pulses(SERVO, angles)
+    # paired servos of J1 and J2 get the same pulse
+    assert pulses[0] == pulses[1] and pulses[2] == pulses[3]
+    assert np.all(pulses >= 500) and np.all(pulses <= 2500)
+    assert np.allclose(pulses / SERVO.pwm_step_us, np.round(pulses / SERVO.pwm_step_us))
+    back = pulses_to_angles(SERVO, pulses)[[0, 2, 4, 5, 6, 7]]
+    count = SERVO.pwm_step_us / SERVO.us_per_rad  # one PWM count: 15.3 mrad
+    interior = np.abs(angles) < 3.0
+    assert np.abs(back - angles)[interior].max() <= 0.5 * count + 1e-12  # nearest count
+    assert np.abs(back - angles).max() <= count  # at ±π: the last count inside 500..2500 µs
+
+
+def test_plant_drives_towards_the_pulse_and_weakens_with_speed():
+    pulses = angles_to_pulses(SERVO, np.array([0.5, 0, 0, 0, 0, -0.5]))
+    cmd = servo_plant(SERVO, pulses, np.zeros(6), np.zeros(6))
+    assert cmd.target_velocity[0] > 0 and cmd.target_velocity[5] < 0
+    assert cmd.target_velocity[0] == pytest.approx(4.76)  # TD-8135MG no-load speed bounds the pair
+    assert cmd.max_torque[0] == pytest.approx(3.43 + 1.088)  # J1: both servos at stall
+    assert cmd.max_torque[4] == pytest.approx(0.216)
+    fast = servo_plant(SERVO, pulses, np.zeros(6), np.full(6, 3.0))
+    assert fast.max_torque[0] < cmd.max_torque[0]
+    hold = servo_plant(SERVO, angles_to_pulses(SERVO, np.zeros(6)), np.zeros(6), np.zeros(6))
+    assert np.all(hold.target_velocity == 0)
+
+
+def test_power_model():
+    idle = servo_currents(SERVO, np.zeros(6), np.zeros(6))
+    assert idle == pytest.approx(np.full(8, 0.010))
+    stall = servo_currents(SERVO, np.array([4.518, 0, 0, 0, 0, 0]), np.zeros(6))
+    # the J1 pair shares the torque in proportion to stall torque: both near stall current
+    assert stall[0] == pytest.approx(3.0, rel=0.01) and stall[1] == pytest.approx(2.5, rel=0.01)
+    i_pack = battery_current(SERVO, idle)
+    assert i_pack == pytest.approx((6.0 * 0.08 / 0.9 + 3.0) / 7.4)
+    meter = EnergyMeter(7.4)
+    meter.add(1.0, 3600.0)
+    assert meter.charge_mah == pytest.approx(1000.0) and meter.energy_j == pytest.approx(7.4 * 3600)
+
+
+def make_core(**kw):
+    core = ServoDriverCore(ROBOT, SERVO, **kw)
+    core.initialize(np.zeros(6))
+    return core
+
+
+def test_driver_integrates_rates_and_scales_to_the_speed_limit():
+    core = make_core()
+    core.command([0.1, 0, 0, 0, 0, 0], 0.0)
+    core.command([0.1, 0, 0, 0, 0, 0], 0.02)
+    assert core.targets[0] == pytest.approx(0.1 * 0.02 * 2)
+    core.command([2.0, 0.5, 0, 0, 0, 0], 0.04)  # j1 at 3.4 ω: the vector is scaled uniformly
+    step = core.targets - np.array([0.004, 0, 0, 0, 0, 0])
+    assert step[0] / 0.02 == pytest.approx(0.581)
+    assert step[1] / step[0] == pytest.approx(0.25)
+    assert core.scaled == 1
+    core.payload = True
+    before = core.targets.copy()
+    core.command([1.0, 0, 0, 0, 0, 0], 0.06)
+    assert (core.targets - before)[0] / 0.02 == pytest.approx(0.25)  # ω40 with the payload
+
+
+def test_driver_clamps_to_the_joint_range_and_rejects_bad_commands():
+    core = make_core()
+    for k in range(400):
+        core.command([0.5, 0, 0, 0, 0, 0], 0.02 * (k + 1))
+    assert core.targets[0] == pytest.approx(np.pi - 0.02)
+    for bad in ([0.1] * 5, [0.1, 0, 0, float("nan"), 0, 0], [float("inf")] * 6):
+        with pytest.raises(ValueError):
+            core.command(bad, 9.0)
+    assert core.rejected == 3
+
+
+def test_watchdog_holds_then_resumes_without_a_jump():
+    core = make_core(watchdog_timeout=0.2)
+    core.command([0.3, 0, 0, 0, 0, 0], 0.0)
+    assert not core.watchdog(0.1)
+    assert core.watchdog(0.25)           # trips once
+    assert not core.watchdog(0.5)
+    held = core.targets.copy()
+    core.command([0.3, 0, 0, 0, 0, 0], 5.0)  # after a hold: one nominal period, not 5 s
+    assert core.targets[0] - held[0] == pytest.approx(0.3 * 0.02)
+    assert core.watchdog_trips == 1
