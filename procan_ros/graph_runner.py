@@ -61,14 +61,16 @@ class RunOptions:
 def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]:
     """The nodes of a run and their parameters (config defaults merged with the scenario)."""
     # /joint_states subscribers before t = 0: recorder, servo_driver, commander, the runner's monitor
-    world = {"scenario": str(scenario.path), "startup.min_subscribers": 4}
+    world = {"scenario": str(scenario.path), "startup.min_subscribers": 4,
+             "startup.wait_all_topics": True}
     if opts.lockstep:
         world["physics.lockstep"] = True
     if opts.real_time_factor is not None:
         world["physics.real_time_factor"] = float(opts.real_time_factor)
     recorder = {"output": str(run_dir / "bag"), "image_max_rate_hz": float(opts.image_max_rate_hz)}
+    driver = {"fixed_period": True} if opts.lockstep else {}
     specs = [NodeSpec("recorder", "recorder", "recorder", recorder),
-             NodeSpec("servo_driver", "servo_driver", "servo_driver", {}),
+             NodeSpec("servo_driver", "servo_driver", "servo_driver", driver),
              NodeSpec("commander", opts.commander, opts.commander, {}),
              NodeSpec("world", "world", "world", world)]
     for spec in specs:
@@ -128,9 +130,8 @@ class GraphRunner:
             env = ros_env.isolated_environment(domain)
             env["PYTHONPATH"] = os.pathsep.join(
                 [str(Path(__file__).resolve().parent.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-            ros_env.apply_to_current_process(domain)
             specs = graph(self.scenario, self.run_dir, self.opts)
-            monitor = _Monitor(self.scenario)
+            monitor = _Monitor(self.scenario, domain)
             try:
                 for spec in specs:
                     self._start(spec, env)
@@ -197,7 +198,7 @@ class GraphRunner:
 class _Monitor:
     """The runner's own small node: phase, sim time and TCP-target distance for progress."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, domain: int):
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import Odometry
@@ -209,8 +210,13 @@ class _Monitor:
         from procan_ros import dynamics as dyn
 
         self.rclpy = rclpy
+        # this process joins the run's domain with the same isolation settings as the children
+        for key, value in ros_env.isolated_environment(domain).items():
+            if key != "ROS_DOMAIN_ID" and (key.startswith("ROS_") or key.startswith("FASTRTPS_")
+                                           or key == "AMENT_PREFIX_PATH"):
+                os.environ[key] = value
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("procan_run_monitor", context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

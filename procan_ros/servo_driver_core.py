@@ -2,8 +2,10 @@
 
 * A command is six joint rates (rad/s, j1..j6). If any exceeds its limit (ω, or ω40 while the
   payload is held), the whole vector is scaled down uniformly so the TCP keeps its direction.
-* Rates are integrated into target angles over the time since the previous command (the first
-  command, and the first after a watchdog hold, integrate over ``command_period``); targets are
+* Rates are integrated into target angles over the time since the previous command, at most one
+  ``command_period`` (the first command, the first after a watchdog hold, and every command with
+  ``fixed_period`` — lock-step runs, one command per period, no dependence on message order —
+  integrate over ``command_period``); targets are
   clamped to the joint range less ``joint_margin``; angles map to quantised pulse widths
   (:func:`procan_ros.servo_model.angles_to_pulses`), both servos of J1/J2 getting the same pulse.
 * Watchdog: no valid command for ``watchdog_timeout`` -> hold the current target angles (the
@@ -28,6 +30,7 @@ class ServoDriverCore:
     watchdog_timeout: float = 0.2
     command_period: float = 0.02
     joint_margin: float = 0.02
+    fixed_period: bool = False   # integrate every command over command_period (lock-step runs)
     targets: Optional[np.ndarray] = None
     payload: bool = False
     last_command_time: Optional[float] = None
@@ -74,8 +77,10 @@ class ServoDriverCore:
         if not self.ready:
             raise RuntimeError("no joint state yet")
         dt = self.command_period
-        if self.last_command_time is not None and not self.holding:
-            dt = float(np.clip(now - self.last_command_time, 0.0, self.watchdog_timeout))
+        if self.last_command_time is not None and not self.holding and not self.fixed_period:
+            # at most one nominal period per command: a late or bunched command never makes the
+            # targets jump (the servo would then run above the speed limit to catch up)
+            dt = float(np.clip(now - self.last_command_time, 0.0, self.command_period))
         self.targets = self._clamp(self.targets + self.limit_rates(r) * dt)
         self.last_command_time = now
         self.holding = False

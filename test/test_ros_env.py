@@ -86,3 +86,47 @@ def test_two_processes_talk_over_shared_memory_and_listen_on_loopback_only(ros_e
         assert all(a == "127.0.0.1" for a, _ in listening), sockets  # ... on loopback only
         # no socket bound to a multicast group or to the domain's multicast port
         assert not any(p == 7400 + 250 * domain for _, p in sockets), sockets
+
+
+IMAGE_CHILD = textwrap.dedent("""
+    import sys, time, rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Image
+    rclpy.init()
+    node = rclpy.create_node("image_probe_" + sys.argv[1])
+    if sys.argv[1] == "pub":
+        pub = node.create_publisher(Image, "/probe_image", qos_profile_sensor_data)
+        deadline = time.monotonic() + 20
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(0.5)  # let the subscriber's side of the match settle too
+        msg = Image(width=853, height=480, encoding="rgb8", step=853 * 3, data=bytes(853 * 480 * 3))
+        for i in range(30):
+            msg.header.frame_id = str(i)
+            pub.publish(msg)
+            time.sleep(1 / 15)
+        time.sleep(0.5)
+    else:
+        got = []
+        node.create_subscription(Image, "/probe_image", lambda m: got.append(len(m.data)), qos_profile_sensor_data)
+        deadline = time.monotonic() + 25
+        while len(got) < 30 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        print("images", len(got), set(got), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+""")
+
+
+def test_camera_sized_images_cross_processes_best_effort_without_loss(ros_environment):
+    """853x480 rgb8 at 15 Hz with sensor-data QoS: the profile keeps them on shared memory (a UDP
+    path fragments them and loses most)."""
+    sub = subprocess.Popen([sys.executable, "-c", IMAGE_CHILD, "sub"], env=ros_environment,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pub = subprocess.Popen([sys.executable, "-c", IMAGE_CHILD, "pub"], env=ros_environment,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = sub.communicate(timeout=60)
+    pub.communicate(timeout=60)
+    count = int(out.split("images ", 1)[1].split()[0]) if "images " in out else 0
+    assert count >= 27, out + err
+    assert str(853 * 480 * 3) in out

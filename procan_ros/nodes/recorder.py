@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Dict, List, Optional
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
@@ -125,8 +126,11 @@ class Recorder(Node):
         self.recorded: Dict[str, _Recorded] = {}
         self._unrecordable: Dict[str, str] = {}
         self.diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(period, self.discover)
-        self.create_timer(STATS_PERIOD_S, self.publish_statistics)
+        # discovery and statistics run on the steady clock: with use_sim_time, a sim-time timer
+        # would not fire before the world starts /clock, and the world waits for the recorder
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(period, self.discover, clock=steady)
+        self.create_timer(STATS_PERIOD_S, self.publish_statistics, clock=steady)
         self.get_logger().info(f"recording to {self.writer.path} "
                                f"({'all topics' if not self.include else self.include})")
         self.discover()

@@ -38,9 +38,11 @@ class ServoDriverNode(Node):
             self, "command_period_s", 0.02, "nominal command period (s), used after a hold"))
         margin = positive("joint_margin_rad", declare(
             self, "joint_margin_rad", 0.02, "targets stay this far inside the joint limits (rad)"), True)
+        fixed = bool(declare(self, "fixed_period", False,
+                             "integrate every command over command_period_s (lock-step: one command per period)"))
         self.battery_period = 1.0 / positive("battery_rate_hz", declare(
             self, "battery_rate_hz", 10.0, "rate of /power/battery (Hz, sim time)"))
-        self.core = ServoDriverCore(load_robot_config(), load_servo_config(), timeout, period, margin)
+        self.core = ServoDriverCore(load_robot_config(), load_servo_config(), timeout, period, margin, fixed)
         self.pub_pulses = self.create_publisher(Float64MultiArray, "/servo/pulse_us", RELIABLE)
         self.pub_battery = self.create_publisher(BatteryState, "/power/battery", RELIABLE)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)

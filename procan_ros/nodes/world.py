@@ -73,6 +73,9 @@ class WorldNode(Node):
         self.min_subscribers = int(declare(
             self, "startup.min_subscribers", 0,
             "before t = 0, wait until /joint_states has this many subscribers (the graph is up)"))
+        self.wait_all_topics = bool(declare(
+            self, "startup.wait_all_topics", False,
+            "before t = 0, also wait until every topic the world publishes has a subscriber (a recorder)"))
         self.startup_timeout = positive("startup.timeout_s", declare(
             self, "startup.timeout_s", 30.0, "longest wait for them (s, wall)"))
         self.world = ZeroGWorld(scenario)
@@ -252,13 +255,21 @@ class WorldNode(Node):
         self.pulses_consumed = self.pulses_received
         return True
 
+    def _graph_ready(self) -> bool:
+        if self.pub_joints.get_subscription_count() < self.min_subscribers:
+            return False
+        outputs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_truth, self.pub_captured,
+                   self.pub_image, self.pub_info, self.pub_range, self.pub_diag)
+        return not self.wait_all_topics or all(p.get_subscription_count() > 0 for p in outputs)
+
     def wait_for_graph(self) -> None:
+        """Hold t = 0 until the graph is up (subscribers of /joint_states, and a recorder)."""
         deadline = time.monotonic() + self.startup_timeout
-        while rclpy.ok() and self.pub_joints.get_subscription_count() < self.min_subscribers:
+        while rclpy.ok() and not self._graph_ready():
             if time.monotonic() > deadline:
                 self.get_logger().warning(
-                    f"startup: only {self.pub_joints.get_subscription_count()} of "
-                    f"{self.min_subscribers} /joint_states subscribers after {self.startup_timeout:g} s; starting")
+                    f"startup: graph not complete after {self.startup_timeout:g} s "
+                    f"({self.pub_joints.get_subscription_count()} /joint_states subscribers); starting")
                 return
             rclpy.spin_once(self, timeout_sec=0.02)
 
