@@ -1,4 +1,5 @@
 """ament_python setup for procan_ros: executables go to lib/procan_ros (see setup.cfg)."""
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -9,8 +10,14 @@ PENDING = ["detector", "range_fusion", "controller"]
 
 
 def share(sub, pattern):
-    files = [f for f in glob(pattern) if not f.endswith(".gitkeep")]
+    files = [f for f in glob(pattern) if os.path.isfile(f) and not f.endswith(".gitkeep")]
     return [(f"share/{PACKAGE}/{sub}", files)] if files else []
+
+
+def share_tree(top):
+    """Every file below ``top`` (e.g. the sample bags), keeping the directory layout."""
+    return [(f"share/{PACKAGE}/{d}", [os.path.join(d, f) for f in files])
+            for d, _, files in os.walk(top) if files]
 
 
 setup(
@@ -23,7 +30,7 @@ setup(
         *share("config", "config/*.*"),
         *share("config/scenarios", "config/scenarios/*.yaml"),
         *share("urdf", "urdf/*.*"),
-        *share("bags", "bags/*"),
+        *share_tree("bags"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -272,11 +272,25 @@ class ZeroGWorld:
         shape = (self.camera.height, self.camera.width)
         img = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[:, :, :3].copy()
         img[np.asarray(seg).reshape(shape) < 0] = SPACE_RGB  # nothing hit: black space
-        std = float(cam["pixel_noise_std"])
-        if std > 0:
-            noise = self.rng.normal(0.0, std, img.shape)
-            img = np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+        noise = self._noise_frame(img.shape, float(cam["pixel_noise_std"]))
+        if noise is not None:
+            img = cv2.add(img, noise, dtype=cv2.CV_8U)  # saturating uint8 + int16
         return np.ascontiguousarray(img)
+
+    NOISE_BANK = 16
+
+    def _noise_frame(self, shape, std: float):
+        """Sensor noise: one of NOISE_BANK frames of Gaussian noise (std in 8-bit levels), drawn
+        from the seeded generator once and picked at random per frame (a fresh 853×480×3 draw
+        would cost ~20 ms a frame)."""
+        if std <= 0:
+            return None
+        key = (shape, std)
+        if getattr(self, "_noise_key", None) != key:
+            self._noise_bank = [np.round(self.rng.normal(0.0, std, shape)).astype(np.int16)
+                                for _ in range(self.NOISE_BANK)]
+            self._noise_key = key
+        return self._noise_bank[int(self.rng.integers(self.NOISE_BANK))]
 
     def laser_range(self) -> float:
         """Laser reading (m) along ``laser`` +x: +inf when nothing is in range, NaN on a dropout."""
