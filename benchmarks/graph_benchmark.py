@@ -20,8 +20,6 @@ import textwrap
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from procan_ros import ros_env  # noqa: E402

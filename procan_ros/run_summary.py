@@ -4,7 +4,6 @@
 """
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Dict, List, Optional
 
@@ -14,16 +13,11 @@ from scipy.spatial.transform import Rotation
 
 from procan_ros import dynamics as dyn
 from procan_ros.bag_io import open_reader
+from procan_ros.nodes.node_runtime import message_class
 from procan_ros.robot_config import JOINT_NAMES
 
 TOPICS = ["/joint_states", "/base/odom", "/target/ground_truth", "/tool/captured", "/power/battery",
           "/controller/phase", "/diagnostics", "/clock"]
-
-
-def message_class(msgtype: str):
-    """'sensor_msgs/msg/JointState' -> the rclpy message class."""
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def read_series(bag_dir: Path | str) -> Dict[str, List]:

@@ -8,6 +8,7 @@ together, driven with the same pulse).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Dict, List
 
@@ -58,6 +59,25 @@ class ServoConfig:
 
     def joint_channels(self, joint: int) -> np.ndarray:
         return np.flatnonzero(self.channel_joint == joint)
+
+    # per-channel and per-joint arrays for the vectorised plant (computed once)
+    @cached_property
+    def channel_stall_torque(self) -> np.ndarray:
+        return np.array([t.stall_torque for t in self.channel_type])
+
+    @cached_property
+    def channel_no_load_speed(self) -> np.ndarray:
+        return np.array([t.no_load_speed for t in self.channel_type])
+
+    @cached_property
+    def channels_per_joint(self) -> np.ndarray:
+        return np.bincount(self.channel_joint, minlength=len(JOINT_NAMES)).astype(float)
+
+    @cached_property
+    def joint_speed(self) -> np.ndarray:
+        """No-load speed of each joint: that of its slowest servo (rad/s)."""
+        return np.array([self.channel_no_load_speed[self.joint_channels(j)].min()
+                         for j in range(len(JOINT_NAMES))])
 
 
 def load_servo_config(path: Path | str | None = None) -> ServoConfig:
@@ -127,22 +147,16 @@ def servo_plant(cfg: ServoConfig, pulses_us: np.ndarray, joint_angles: np.ndarra
     applies this as an implicit velocity motor, stable at any step). Geared pairs (J1, J2) add
     their torques; their speed is that of the slower servo.
     """
-    targets = pulses_to_angles(cfg, pulses_us)
     n = len(JOINT_NAMES)
-    velocity, torque = np.zeros(n), np.zeros(n)
-    dead = cfg.deadband_us / cfg.us_per_rad
-    for j in range(n):
-        chans = cfg.joint_channels(j)
-        target = float(np.mean(targets[chans]))
-        error = target - float(joint_angles[j])
-        w_max = min(cfg.channel_type[c].no_load_speed for c in chans)
-        if abs(error) <= dead:
-            error = 0.0
-        velocity[j] = float(np.clip(w_max * error / cfg.proportional_band, -w_max, w_max))
-        w = abs(float(joint_velocities[j]))
-        torque[j] = sum(cfg.channel_type[c].stall_torque
-                        * max(MIN_TORQUE_FRACTION, 1.0 - w / cfg.channel_type[c].no_load_speed)
-                        for c in chans)
+    joint_of = cfg.channel_joint
+    target = np.bincount(joint_of, weights=pulses_to_angles(cfg, pulses_us), minlength=n) / cfg.channels_per_joint
+    error = target - np.asarray(joint_angles, dtype=float)
+    error[np.abs(error) <= cfg.deadband_us / cfg.us_per_rad] = 0.0
+    w_max = cfg.joint_speed
+    velocity = np.clip(w_max * error / cfg.proportional_band, -w_max, w_max)
+    w = np.abs(np.asarray(joint_velocities, dtype=float))[joint_of]
+    per_servo = cfg.channel_stall_torque * np.maximum(MIN_TORQUE_FRACTION, 1.0 - w / cfg.channel_no_load_speed)
+    torque = np.bincount(joint_of, weights=per_servo, minlength=n)
     return PlantCommand(velocity, torque)
 
 

@@ -3,6 +3,7 @@ validation, sim-time stamps, and the Jazzy shutdown pattern (SIGINT/SIGTERM -> f
 ``finally`` -> destroy -> try_shutdown)."""
 from __future__ import annotations
 
+import importlib
 import math
 import signal
 import sys
@@ -16,7 +17,28 @@ from rclpy.signals import SignalHandlerOptions
 
 
 class ParameterError(ValueError):
-    """A parameter is invalid; the message names it. Nodes exit with status 2."""
+    """A parameter is invalid; the message names it. Nodes exit with status 2.
+
+    ``ParameterError("text")`` or ``ParameterError(name, problem)`` -> "parameter 'name': problem".
+    """
+
+    def __init__(self, name_or_message: str, problem: Optional[str] = None):
+        text = name_or_message if problem is None else f"parameter '{name_or_message}': {problem}"
+        super().__init__(text)
+        self.name = name_or_message if problem is not None else None
+
+
+class StopFlag:
+    """SIGINT/SIGTERM set a flag that a spin loop checks (for nodes that must not be interrupted
+    inside a write, like the recorder)."""
+
+    def __init__(self):
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.requested = True
 
 
 def declare(node: Node, name: str, default, description: str, read_only: bool = True):
@@ -53,6 +75,15 @@ def probability(name: str, value) -> float:
     if v > 1:
         raise ParameterError(f"parameter '{name}' must be within [0, 1], got {value!r}")
     return v
+
+
+def message_class(msgtype: str):
+    """'sensor_msgs/msg/JointState' -> the rclpy message class, or None when it is not installed."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
 
 
 def stamp_from_seconds(t: float):

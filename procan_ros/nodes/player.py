@@ -19,7 +19,6 @@ Exit status 0 at the end of the bag (or on SIGINT/SIGTERM), 2 for a bad paramete
 """
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from typing import Dict, List
@@ -34,7 +33,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from procan_ros import bag_io
-from procan_ros.nodes.recorder import ParameterError, StopFlag, message_class, string_array
+from procan_ros.nodes.node_runtime import ParameterError, StopFlag, message_class
+from procan_ros.nodes.recorder import string_array
 
 CLOCK_PERIOD_S = 0.01  # wall time between /clock messages while waiting for the next message
 ACK_TIMEOUT_S = 2.0  # at the end, wait this long for reliable subscribers to acknowledge

@@ -22,9 +22,7 @@ Exit status 0 after a clean stop, 2 for a bad parameter.
 from __future__ import annotations
 
 import fnmatch
-import importlib
 import json
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -42,20 +40,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from procan_ros import bag_io
+from procan_ros.nodes.node_runtime import ParameterError, StopFlag, message_class
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 STATS_PERIOD_S = 1.0
 MIN_DEPTH_RELIABLE = 100  # reader queue (messages) so a busy recorder does not lose reliable data
 MIN_DEPTH_BEST_EFFORT = 10
 DRAIN_LIMIT_S = 2.0  # on stop, keep taking already received messages this long at most
-
-
-class ParameterError(Exception):
-    """A parameter value the node cannot start with."""
-
-    def __init__(self, name: str, problem: str):
-        super().__init__(f"parameter '{name}': {problem}")
-        self.name = name
 
 
 def string_array(node: Node, name: str, description: str) -> List[str]:
@@ -65,15 +56,6 @@ def string_array(node: Node, name: str, description: str) -> List[str]:
         return [v for v in node.get_parameter(name).value if v]
     except ParameterUninitializedException:
         return []
-
-
-def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Type``, or None when it is not installed."""
-    try:
-        pkg, kind, name = msgtype.split("/")
-        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError):
-        return None
 
 
 @dataclass
@@ -272,18 +254,6 @@ class Recorder(Node):
 
 def _absolute(topic: str) -> str:
     return topic if topic.startswith("/") or topic.startswith("*") else "/" + topic
-
-
-class StopFlag:
-    """SIGINT/SIGTERM set a flag that the spin loop checks (no exception inside a write)."""
-
-    def __init__(self):
-        self.requested = False
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.requested = True
 
 
 def main(args=None) -> int:
