@@ -113,6 +113,13 @@ def _cmd_report(args) -> int:
     elif args.scenario:
         scenario = load_scenario(args.scenario)
     _print_summary(summarize(bag, scenario))
+    if args.plots:
+        from procan_ros.run_plots import write_plots
+
+        out = Path(args.plots)
+        out.mkdir(parents=True, exist_ok=True)
+        for f in write_plots(bag, out, scenario):
+            print(f"  plot: {f}")
     return 0
 
 
@@ -159,6 +166,7 @@ def main(argv=None) -> int:
     p = sub.add_parser("report", help="summary of a recorded run")
     p.add_argument("path", help="run directory or bag directory")
     p.add_argument("--scenario", default=None, help="scenario of a bare bag (for the TCP error)")
+    p.add_argument("--plots", default=None, metavar="DIR", help="also write the plots into DIR")
     p.set_defaults(func=_cmd_report)
     p = sub.add_parser("validate", help="check the dynamics model against PyBullet")
     p.add_argument("--quick", action="store_true", help="fewer samples (for smoke tests)")

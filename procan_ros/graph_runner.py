@@ -8,7 +8,8 @@ The run ends at /controller/phase DONE or ABORT, at the scenario's time limit (s
 a child dies early (then with an error naming it and its last log lines). Children are stopped
 with SIGINT (the recorder last, so the bag is closed properly) and killed only if they hang.
 
-Run directory: ``bag/`` (rosbag2 + MCAP), ``summary.json``, ``logs/<node>.log``, ``params/``.
+Run directory: ``bag/`` (rosbag2 + MCAP), ``summary.json``, plots (``*.png``, see
+:mod:`procan_ros.run_plots`), ``logs/<node>.log``, ``params/``.
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ import yaml
 
 from procan_ros import ros_env
 from procan_ros.robot_config import ConfigError
+from procan_ros.run_plots import write_plots
 from procan_ros.run_summary import summarize
 from procan_ros.scenario import Scenario
 
@@ -144,6 +146,11 @@ class GraphRunner:
                 if self.progress:
                     print()
         summary = self._summary(time.monotonic() - wall0, error)
+        try:
+            summary["plots"] = [p.name for p in write_plots(self.run_dir / "bag", self.run_dir, self.scenario)]
+        except Exception as exc:  # no bag, or an empty one: the summary says so
+            summary["plots"] = []
+            summary["plots_error"] = str(exc)
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if error:
             raise RunError(error)

@@ -60,6 +60,8 @@ def test_run_ends_with_the_scripted_phase_and_writes_the_run_directory(lockstep_
         assert key in saved, key
     assert saved["captured"] is False and saved["energy_mah"] > 0
     assert (base / "a" / "logs" / "world.log").is_file()
+    for plot in ("base_displacement.png", "base_attitude.png", "joints.png", "tcp_distance.png"):
+        assert plot in saved["plots"] and (base / "a" / plot).stat().st_size > 5000, plot
 
 
 def test_bag_holds_every_topic_the_nodes_publish(lockstep_runs):
