@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from procan_ros import ros_env
+from procan_ros.resources import config_path
 from procan_ros.robot_config import ConfigError
 from procan_ros.run_plots import write_plots
 from procan_ros.run_summary import summarize
@@ -75,10 +76,24 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
              NodeSpec("servo_driver", "servo_driver", "servo_driver", driver),
              NodeSpec("commander", opts.commander, opts.commander, {}),
              NodeSpec("world", "world", "world", world)]
+    defaults = load_node_defaults()
     for spec in specs:
+        spec.params = {**defaults.get(spec.node_name, {}), **spec.params}
         spec.params.update(opts.overrides.get(spec.name, {}))
         spec.params.update(opts.overrides.get(spec.node_name, {}))
     return specs
+
+
+def load_node_defaults() -> Dict[str, Dict]:
+    """config/nodes.yaml: node name -> parameter defaults for `procan run`."""
+    path = config_path("nodes.yaml")
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: malformed YAML: {exc}") from None
+    if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+        raise ConfigError(f"{path}: expected node: {{param: value}} mappings")
+    return raw
 
 
 def _plain(value):
