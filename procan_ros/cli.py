@@ -107,11 +107,15 @@ def _cmd_report(args) -> int:
     bag = path / "bag" if (path / "bag").is_dir() else path
     scenario = None
     saved = path / "summary.json"
-    if saved.is_file():
-        name = json.loads(saved.read_text()).get("scenario")
-        scenario = load_scenario(name) if name else None
-    elif args.scenario:
+    if args.scenario:
         scenario = load_scenario(args.scenario)
+    elif saved.is_file():
+        info = json.loads(saved.read_text())
+        ref = info.get("scenario_path") or info.get("scenario")
+        try:
+            scenario = load_scenario(ref) if ref else None
+        except ValueError as exc:
+            print(f"procan report: scenario {ref!r} not available ({exc}); no TCP error", file=sys.stderr)
     _print_summary(summarize(bag, scenario))
     if args.plots:
         from procan_ros.run_plots import write_plots

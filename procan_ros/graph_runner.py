@@ -37,6 +37,10 @@ from procan_ros.scenario import Scenario
 STOP_ORDER = ("commander", "servo_driver", "world", "recorder")
 
 
+def _terminate(*_):
+    raise KeyboardInterrupt
+
+
 class RunError(RuntimeError):
     """The run could not complete (a child died, a node failed to start)."""
 
@@ -113,6 +117,7 @@ class GraphRunner:
         self.time_limit = float(self.opts.time_limit_s or scenario.time_limit)
         self.procs: Dict[str, subprocess.Popen] = {}
         self.logs: Dict[str, Path] = {}
+        self._log_files = []
         self.progress = sys.stdout.isatty() if self.opts.progress is None else self.opts.progress
 
     # ------------------------------------------------------------------ start
@@ -128,8 +133,12 @@ class GraphRunner:
         self.logs[spec.name] = log
         cmd = [sys.executable, "-m", f"procan_ros.nodes.{spec.module}", "--ros-args",
                "--params-file", str(pfile)]
-        self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
-                                                 stdout=open(log, "w"), stderr=subprocess.STDOUT)
+        handle = open(log, "w")
+        self._log_files.append(handle)
+        # own session: a Ctrl-C on the terminal reaches only the runner, which then stops the
+        # children in order (the recorder last)
+        self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=handle,
+                                                 stderr=subprocess.STDOUT, start_new_session=True)
 
     def last_log_lines(self, name: str, n: int = 12) -> str:
         try:
@@ -149,15 +158,19 @@ class GraphRunner:
                 [str(Path(__file__).resolve().parent.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
             specs = graph(self.scenario, self.run_dir, self.opts)
             monitor = _Monitor(self.scenario, domain)
+            previous = signal.signal(signal.SIGTERM, _terminate)
             try:
                 for spec in specs:
                     self._start(spec, env)
                 error = self._watch(monitor, wall0)
             except KeyboardInterrupt:
-                error = "interrupted by the user"
+                error = "interrupted (SIGINT/SIGTERM)"
             finally:
                 self._stop_all()
                 monitor.close()
+                for handle in self._log_files:
+                    handle.close()
+                signal.signal(signal.SIGTERM, previous)
                 if self.progress:
                     print()
         summary = self._summary(time.monotonic() - wall0, error)
@@ -209,6 +222,7 @@ class GraphRunner:
         except Exception as exc:  # a run that died before recording anything
             s.update({"captured": False, "time_to_capture_s": None, "summary_error": str(exc),
                       "wall_time_s": round(wall, 2)})
+        s["scenario_path"] = str(self.scenario.path)
         s["base_mass_kg"] = self.scenario.base_mass
         s["study"] = self.scenario.study
         s["commander"] = self.opts.commander

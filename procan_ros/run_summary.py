@@ -59,9 +59,10 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
                         for _, m in odom])
         quat = np.array([[m.pose.pose.orientation.x, m.pose.pose.orientation.y,
                           m.pose.pose.orientation.z, m.pose.pose.orientation.w] for _, m in odom])
-        disp = np.linalg.norm(pos - pos[0], axis=1)
+        # from the base's start pose, which is the origin of `world`
+        disp = np.linalg.norm(pos, axis=1)
         summary["base_displacement_max_m"] = float(disp.max())
-        summary["base_displacement_max_axis_m"] = dict(zip("xyz", np.abs(pos - pos[0]).max(axis=0).tolist()))
+        summary["base_displacement_max_axis_m"] = dict(zip("xyz", np.abs(pos).max(axis=0).tolist()))
         euler = Rotation.from_quat(quat).as_euler("xyz")  # α, β, γ about the inertial X, Y, Z
         summary["base_attitude_max_rad"] = dict(zip(("alpha", "beta", "gamma"),
                                                      np.abs(euler).max(axis=0).tolist()))

@@ -114,6 +114,14 @@ def validate_world(world: dict, where: str) -> None:
         nonneg(p)
     nonneg("camera.frame_drop_prob", 1.0)
     nonneg("laser.dropout_prob", 1.0)
+    for low, high in (("camera.near_m", "camera.far_m"), ("laser.min_range_m", "laser.max_range_m")):
+        a, b = (world[low.split(".")[0]][low.split(".")[1]], world[high.split(".")[0]][high.split(".")[1]])
+        if a >= b:
+            raise ConfigError(f"{where}: {low} ({a}) must be below {high} ({b})")
+    for size in ("width", "height"):
+        value = world["camera"][size]
+        if float(value) != int(value):
+            raise ConfigError(f"{where}: camera.{size} must be a whole number of pixels, got {value!r}")
     ratio = world["physics"]["control_period_s"] / world["physics"]["time_step_s"]
     if abs(ratio - round(ratio)) > 1e-6:
         raise ConfigError(f"{where}: physics.control_period_s must be a multiple of time_step_s")

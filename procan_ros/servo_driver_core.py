@@ -53,7 +53,11 @@ class ServoDriverCore:
 
     def initialize(self, joint_angles) -> np.ndarray:
         """Start from the measured joint angles (first /joint_states). Returns the pulses."""
-        self.targets = self._clamp(np.asarray(joint_angles, dtype=float))
+        angles = np.asarray(joint_angles, dtype=float)
+        if angles.shape != (N_JOINTS,) or not np.all(np.isfinite(angles)):
+            raise ValueError(f"initial joint angles must be {N_JOINTS} finite values")
+        # start exactly where the arm is, even beyond the margin (exp3's J1 at 3.14 rad)
+        self.targets = angles.copy()
         return self.pulses()
 
     def speed_limit(self) -> np.ndarray:
@@ -81,7 +85,7 @@ class ServoDriverCore:
             # at most one nominal period per command: a late or bunched command never makes the
             # targets jump (the servo would then run above the speed limit to catch up)
             dt = float(np.clip(now - self.last_command_time, 0.0, self.command_period))
-        self.targets = self._clamp(self.targets + self.limit_rates(r) * dt)
+        self.targets = self._clamp(self.targets + self.limit_rates(r) * dt, self.targets)
         self.last_command_time = now
         self.holding = False
         self.accepted += 1
@@ -100,13 +104,18 @@ class ServoDriverCore:
     def pulses(self) -> np.ndarray:
         return angles_to_pulses(self.servo, self.targets)
 
-    def _clamp(self, angles: np.ndarray) -> np.ndarray:
+    def _clamp(self, angles: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Keep targets inside the joint range less the margin; a target already beyond it (the
+        start pose) may stay or move inwards, never further out."""
         lim = self.robot.joint_limit - self.joint_margin
-        return np.clip(angles, -lim, lim)
+        return np.clip(angles, np.minimum(-lim, previous), np.maximum(lim, previous))
 
     def meter_power(self, joint_efforts, joint_velocities, now: float) -> float:
         """Update the energy meter from measured joint torques/speeds; returns pack current (A)."""
-        currents = servo_currents(self.servo, np.asarray(joint_efforts), np.asarray(joint_velocities))
+        efforts, speeds = np.asarray(joint_efforts, dtype=float), np.asarray(joint_velocities, dtype=float)
+        if not (np.all(np.isfinite(efforts)) and np.all(np.isfinite(speeds))):
+            raise ValueError("joint efforts/velocities contain NaN or inf")
+        currents = servo_currents(self.servo, efforts, speeds)
         self.current_a = battery_current(self.servo, currents)
         if self.last_power_time is not None:
             self.meter.add(self.current_a, now - self.last_power_time)

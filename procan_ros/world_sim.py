@@ -38,7 +38,8 @@ SPACE_RGB = (4, 4, 8)
 
 @dataclass(frozen=True)
 class CameraModel:
-    """Pinhole intrinsics (px) of an image of ``width`` × ``height``; principal point at the centre."""
+    """Pinhole intrinsics (px) of an image of ``width`` × ``height``; principal point at the image
+    centre, ((W − 1)/2, (H − 1)/2) with pixel centres at integer coordinates."""
 
     width: int
     height: int
@@ -50,7 +51,9 @@ class CameraModel:
     @classmethod
     def from_diagonal_fov(cls, width: int, height: int, fov_diagonal_deg: float) -> "CameraModel":
         f = 0.5 * math.hypot(width, height) / math.tan(math.radians(fov_diagonal_deg) / 2)
-        return cls(int(width), int(height), f, f, width / 2.0, height / 2.0)
+        # PyBullet's symmetric frustum puts the optical axis at the image centre, which in the
+        # ROS/OpenCV pixel-centre convention is ((W - 1) / 2, (H - 1) / 2)
+        return cls(int(width), int(height), f, f, (width - 1) / 2.0, (height - 1) / 2.0)
 
     @property
     def k(self) -> np.ndarray:
@@ -102,6 +105,13 @@ class ZeroGWorld:
         w = scenario.world
         self.time_step = float(w["physics"]["time_step_s"])
         self.client = connect_zero_g(self.time_step)
+        try:
+            self._build(scenario, w)
+        except Exception:
+            self.close()
+            raise
+
+    def _build(self, scenario: Scenario, w: dict) -> None:
         self.robot = BulletRobot.load(self.client, dyn.robot_urdf_text(scenario.base_mass))
         self.robot.reset((0, 0, 0), (0, 0, 0, 1), scenario.initial_joints)
         self.target = pybullet.loadURDF(str(urdf_path("cubesat_1u.urdf")),
@@ -166,9 +176,11 @@ class ZeroGWorld:
             if self.constraint is not None:
                 pybullet.removeConstraint(self.constraint, physicsClientId=self.client)
                 self.constraint = None
+                self._set_target_collisions(True)
             return None
-        if self.tool_closed:
-            return None
+        if self.captured:
+            return None  # already holding it
+        # closing a closed but empty tool is a new attempt (it re-opens and closes again)
         self.tool_closed = True
         distance = float(np.linalg.norm(self.target_pose()[0] - self.tcp_position()))
         ok = distance <= float(self.scenario.world["capture"]["tolerance_m"])
@@ -191,6 +203,12 @@ class ZeroGWorld:
             parentFrameOrientation=rel_quat, childFrameOrientation=[0, 0, 0, 1],
             physicsClientId=self.client)
         pybullet.changeConstraint(self.constraint, maxForce=1e4, physicsClientId=self.client)
+        self._set_target_collisions(False)  # the held CubeSat must not fight the cage's contacts
+
+    def _set_target_collisions(self, enabled: bool) -> None:
+        for link in self.robot.link_index.values():
+            pybullet.setCollisionFilterPair(self.robot.body, self.target, link, -1, int(enabled),
+                                            physicsClientId=self.client)
 
     @property
     def captured(self) -> bool:
@@ -304,8 +322,8 @@ class ZeroGWorld:
                                physicsClientId=self.client)[0]
         if hit[0] < 0:
             return float("inf")
-        distance = r_min + hit[2] * (r_max - r_min)
-        return float(distance + self.rng.normal(0.0, float(las["noise_std_m"])))
+        distance = r_min + hit[2] * (r_max - r_min) + self.rng.normal(0.0, float(las["noise_std_m"]))
+        return float(max(r_min, distance))
 
     def momentum(self):
         """(P, L about the world origin) of robot + CubeSat, from PyBullet's body states."""

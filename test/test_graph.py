@@ -100,7 +100,8 @@ def test_two_lockstep_runs_give_the_same_joint_trajectory(lockstep_runs):
 
 
 def test_watchdog_holds_the_arm_when_commands_stop(tmp_path):
-    summary = run_graph(tmp_path / "w", lockstep=False, rtf=0.0,
+    # real time: command latency in sim time does not depend on how fast this machine is
+    summary = run_graph(tmp_path / "w", lockstep=False, rtf=1.0,
                         motion={"duration_s": 4.0, "hold_s": 1.0, "stop_commands_at_s": 1.5})
     assert summary["error"] is None
     series = read_series(tmp_path / "w" / "bag")
@@ -133,6 +134,14 @@ def test_bad_scenarios_fail_before_any_node_starts(tmp_path, capsys, text, match
     assert match in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
     assert time.monotonic() - t0 < 5
+
+
+def test_a_misspelt_parameter_stops_the_node_and_names_it(tmp_path):
+    opts = RunOptions(lockstep=True, time_limit_s=5.0, progress=False, wall_timeout_s=60,
+                      overrides={"servo_driver": {"watchdog_timeut_s": 0.3}})
+    from procan_ros.graph_runner import RunError
+    with pytest.raises(RunError, match="watchdog_timeut_s"):
+        GraphRunner(load_scenario("exp2_1"), tmp_path / "r", opts).run()
 
 
 def test_a_node_that_dies_early_ends_the_run_with_its_name_and_log(tmp_path):

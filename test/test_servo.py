@@ -86,6 +86,22 @@ def test_driver_clamps_to_the_joint_range_and_rejects_bad_commands():
     assert core.rejected == 3
 
 
+def test_a_start_pose_beyond_the_margin_is_kept_not_pulled_in():
+    core = ServoDriverCore(ROBOT, SERVO)
+    start = np.array([3.14, 2.6, 2.6, 1.5708, 0, 0])  # exp3: J1 beyond pi - 0.02
+    core.initialize(start)
+    core.command(np.zeros(6), 0.0)
+    assert core.targets[0] == pytest.approx(3.14)  # zero rates: J1 does not move by itself
+    core.command([0.1, 0, 0, 0, 0, 0], 0.02)       # outwards: not allowed further
+    assert core.targets[0] == pytest.approx(3.14)
+    core.command([-0.1, 0, 0, 0, 0, 0], 0.04)      # inwards: fine
+    assert core.targets[0] < 3.14
+    with pytest.raises(ValueError):
+        ServoDriverCore(ROBOT, SERVO).initialize([0, 0, float("nan"), 0, 0, 0])
+    with pytest.raises(ValueError):
+        core.meter_power([0, 0, float("nan"), 0, 0, 0], np.zeros(6), 1.0)
+
+
 def test_watchdog_holds_then_resumes_without_a_jump():
     core = make_core(watchdog_timeout=0.2)
     core.command([0.3, 0, 0, 0, 0, 0], 0.0)

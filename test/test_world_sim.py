@@ -37,6 +37,10 @@ def test_study_scenarios_ship_and_load():
     ("target: {position_m: [0.3, 0, 0.4]}\nbase_mass: heavy\nsensors: {laser: {dropout_prob: 2}}\n", "dropout_prob"),
     ("target: {position_m: [0.3, 0, 0.4]}\nbase_mass: heavy\nsensors: {lazer: {}}\n", "lazer"),
     ("target: {position_m: [0.3, 0, 0.4]}\nbase_mass: heavy\ntime_limit_s: 0\n", "time_limit_s"),
+    ("target: {position_m: [0.3, 0, 0.4]}\nbase_mass: heavy\nsensors: {laser: {min_range_m: 3.0}}\n",
+     "min_range_m"),
+    ("target: {position_m: [0.3, 0, 0.4]}\nbase_mass: heavy\nsensors: {camera: {width: 853.5}}\n",
+     "whole number"),
 ])
 def test_bad_scenarios_are_named(tmp_path, text, match):
     path = tmp_path / "bad.yaml"
@@ -110,17 +114,33 @@ def test_laser_measures_the_range_to_the_cubesat_face(world):
 def test_closing_the_tool_captures_only_at_the_tcp(world):
     far = world.command_tool(True)
     assert not far.captured and not world.captured and far.distance_m > 0.2
+    again = world.command_tool(True)  # closing an empty closed tool again is a new attempt
+    assert again is not None and not again.captured and len(world.capture_attempts) == 2
     world.command_tool(False)
     tcp = world.tcp_position()
-    pybullet.resetBasePositionAndOrientation(world.target, (tcp + [0.01, 0, 0]).tolist(), [0, 0, 0, 1],
+    tilted = pybullet.getQuaternionFromEuler([0.3, 0.5, 0.7])  # its corners reach into the net panels
+    pybullet.resetBasePositionAndOrientation(world.target, (tcp + [0.01, 0, 0]).tolist(), tilted,
                                              physicsClientId=world.client)
     pybullet.resetBaseVelocity(world.target, [0, 0, 0], [0, 0, 0], physicsClientId=world.client)
     near = world.command_tool(True)
     assert near.captured and world.captured
+    assert world.command_tool(True) is None  # already holding it
+
+    def relative():
+        l6p, l6q = world.robot.frame_pose("link6")
+        tp, tq = world.target_pose()
+        inv = pybullet.invertTransform(l6p.tolist(), l6q.tolist())
+        return pybullet.multiplyTransforms(*inv, tp.tolist(), tq.tolist())
+
+    rel0 = relative()
     world.set_pulses(angles_to_pulses(world.servo, world.scenario.initial_joints + [0.3, 0, 0, 0, 0, 0]))
-    world.advance(1.0)
-    held = np.linalg.norm(world.target_pose()[0] - world.tcp_position())
-    assert held == pytest.approx(near.distance_m, abs=0.005)  # the CubeSat moves with the tool
+    for _ in range(50):
+        world.advance(0.02)
+    rel1 = relative()
+    # the CubeSat moves rigidly with the tool: position within 1 mm, attitude within 0.01 rad
+    assert np.linalg.norm(np.subtract(rel1[0], rel0[0])) < 1e-3
+    dq = pybullet.getDifferenceQuaternion(rel0[1], rel1[1])
+    assert 2 * np.arccos(min(1.0, abs(dq[3]))) < 0.01
     world.command_tool(False)
     assert not world.captured
 

@@ -108,6 +108,7 @@ def run(make_node: Callable[[], Node], args=None, loop: Optional[Callable[[Node]
     code = 0
     try:
         node = make_node()
+        check_overrides(node)
         if loop is not None:
             loop(node)
         else:
@@ -130,6 +131,15 @@ def run(make_node: Callable[[], Node], args=None, loop: Optional[Callable[[Node]
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
     return code
+
+
+def check_overrides(node: Node) -> None:
+    """A parameter given on the command line or in a params file that the node never declared is
+    a typo: fail instead of ignoring it (rclpy ignores undeclared overrides)."""
+    given = set(getattr(node, "_parameter_overrides", {}) or {})
+    unknown = sorted(name for name in given if not node.has_parameter(name))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) for node '{node.get_name()}': {', '.join(unknown)}")
 
 
 def _raise_interrupt(*_):

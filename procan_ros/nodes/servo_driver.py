@@ -9,6 +9,7 @@ current < 0 while discharging, charge = capacity − used, Ah) and /diagnostics.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -48,6 +49,7 @@ class ServoDriverNode(Node):
         self.create_subscription(Float64MultiArray, "/controller/commands", self._on_command, RELIABLE)
         self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
         self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
+        self.bad_joint_states = 0
         self.next_battery = 0.0
         self.next_diag = 0.0
         self._last_warn = -1e9
@@ -81,8 +83,11 @@ class ServoDriverNode(Node):
             self.get_logger().info(f"payload {'held: speed limit ω40' if msg.data else 'released: speed limit ω'}")
 
     def _on_joints(self, msg: JointState) -> None:
-        if list(msg.name) != list(JOINT_NAMES) or len(msg.position) != 6:
-            self._warn("/joint_states with unexpected joints ignored")
+        if (list(msg.name) != list(JOINT_NAMES) or len(msg.position) != 6
+                or not all(math.isfinite(x) for x in msg.position)):
+            self.bad_joint_states += 1
+            self._warn(f"/joint_states dropped ({self.bad_joint_states} so far): "
+                       "expected j1..j6 with finite positions")
             return
         now = seconds_from_stamp(msg.header.stamp)
         if not self.core.ready:
@@ -93,7 +98,11 @@ class ServoDriverNode(Node):
                 f"watchdog: no valid command for {self.core.watchdog_timeout:g} s: holding the arm")
             self._publish_pulses(self.core.pulses())
         if len(msg.effort) == 6 and len(msg.velocity) == 6:
-            self.core.meter_power(msg.effort, msg.velocity, now)
+            try:
+                self.core.meter_power(msg.effort, msg.velocity, now)
+            except ValueError as exc:
+                self.bad_joint_states += 1
+                self._warn(f"/joint_states effort/velocity ignored by the power model: {exc}")
         if now + 1e-9 >= self.next_battery:
             self.next_battery = now + self.battery_period
             self._publish_battery(msg.header.stamp)
@@ -124,6 +133,7 @@ class ServoDriverNode(Node):
                                   message="holding (watchdog)" if c.holding else "driving")
         values = {"commands_accepted": c.accepted, "commands_rejected": c.rejected,
                   "commands_rate_scaled": c.scaled, "watchdog_trips": c.watchdog_trips,
+                  "joint_states_rejected": self.bad_joint_states,
                   "payload_limit": c.payload, "current_a": round(c.current_a, 4),
                   "charge_used_mah": round(c.meter.charge_mah, 4), "energy_j": round(c.meter.energy_j, 3)}
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

@@ -315,9 +315,15 @@ class WorldNode(Node):
         return js
 
 
+def _shutdown(node: WorldNode) -> None:
+    """Final diagnostics (the last collision and capture counts reach the bag), then close."""
+    if hasattr(node, "wall_start"):
+        node.publish_diagnostics(stamp_from_seconds(node.world.time))
+    node.world.close()
+
+
 def main(args=None) -> int:
-    return run(WorldNode, args, loop=lambda node: node.loop(),
-               on_shutdown=lambda node: node.world.close())
+    return run(WorldNode, args, loop=lambda node: node.loop(), on_shutdown=_shutdown)
 
 
 if __name__ == "__main__":
