@@ -137,7 +137,6 @@ def _cmd_replay(args) -> int:
                 "-p", f"publish_clock:={str(args.clock).lower()}"]
     if args.topics:
         ros_args += ["-p", "topics:=[" + ",".join(args.topics) + "]"]
-    env = None
     if "ROS_DOMAIN_ID" not in os.environ:
         print("procan replay: ROS_DOMAIN_ID is not set: using 0 on localhost", file=sys.stderr)
     env = ros_env.isolated_environment(int(os.environ.get("ROS_DOMAIN_ID", "0")))

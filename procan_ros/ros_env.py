@@ -53,10 +53,6 @@ def apply_to_current_process(domain_id: int) -> None:
     os.environ.update(isolated_environment(domain_id))
 
 
-def profile_path() -> Path:
-    return config_path(FASTDDS_PROFILE)
-
-
 def owned_shm_segments(pid: int):
     """Fast DDS shared-memory segments a process owns (it holds their ``<segment>_el`` lock open).
     Read them before killing a process hard: a SIGKILLed process cannot remove its segments."""
