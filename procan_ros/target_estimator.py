@@ -1,31 +1,47 @@
-"""Tracked 3D estimate of the CubeSat centre from camera bearing, laser range and apparent size
+"""Tracked 3D estimate of the CubeSat centre from camera boxes, laser range and apparent size
 (ROS-free core of the ``range_fusion`` node).
 
-Frames and units: image pixels (u right, v down) of ``camera_optical`` (z forward); poses of
-``camera_optical`` and ``laser`` in ``world`` as (position m, rotation matrix); ranges in m;
-times in s (the measurement's stamp). The filter state is the target centre and its velocity in
-``world`` (constant-velocity model: a CubeSat pushed by the tool keeps drifting).
+Frames and units: image pixels (u right, v down; top-left pixel centre (0, 0)) of
+``camera_optical`` (z forward); poses of ``camera_optical`` and ``laser`` in ``world`` as
+(position m, rotation matrix); ranges in m; times in s (the measurement's stamp). The state is
+the target centre and its velocity in ``world`` (constant velocity: a CubeSat pushed by the tool
+keeps drifting) plus a cloud of orientation hypotheses of the cube.
 
-Measurement (:func:`centre_measurement`): the detection box's centre gives the bearing ray; the
-range to the centre comes from the laser when its spot lies on the box and agrees with the size
-estimate (plus half the cube's depth along the ray, 0.05–0.087 m with the orientation), otherwise
-from the apparent size (``f · W / s``, the silhouette width W of a 0.1 m cube being 1 to √3
-edges, so σ_W/W ≈ 16 %). The 3D point gets a covariance with a lateral part from the pixel noise
-and a depth part from the range source.
+Why orientation hypotheses: a 10 cm cube's image box is not centred on the projection of its
+centre at oblique views (3–9 mm lateral at 0.3–0.45 m), its silhouette spans 1 to √3 edges, and
+the laser hits a face 5–8.7 cm in front of the centre depending on the orientation. Each
+hypothesis predicts the exact box edges (the extreme projected corners) and the laser's entry
+point (:mod:`procan_ros.cube_geometry`); the filter is a Gaussian-sum (one Kalman update per
+hypothesis with a shared prior on the centre, then moment-matched) whose hypothesis weights
+learn the orientation as the camera moves. The spread of the hypotheses enters the covariance,
+so it stays honest while the orientation is ambiguous. A systematic resample with a small
+rotation jitter keeps the cloud alive; the jitter is seeded from the stamp, so re-filtering the
+same measurements gives bit-identical results.
 
-Filter (:class:`TargetTracker`): Kalman, constant velocity; measurements may arrive late and out
-of order (the tracker keeps a short history and re-filters from the last state before an old
-measurement); a Mahalanobis gate rejects outliers; the track is lost after ``lost_timeout`` s
-without an accepted measurement.
+Measurements (:class:`Observation`): a detection box (edges touching the image border are
+dropped), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
+else clutter; +inf: no return; NaN: a dropout, no information), or both. Modes: ``use_size``
+(all box edges: bearing and apparent size) and ``use_laser``; without ``use_size`` only the box
+centre is used (bearing). Outliers (a false-positive box) fail a χ² gate on the best hypothesis.
+Measurements may arrive late and out of order: the tracker keeps a short history and re-filters
+from the last state before an old one. The track is lost after ``lost_timeout`` s without an
+accepted detection.
+
+The first detection starts the track with :func:`centre_measurement` (box-centre bearing, range
+from the laser when it hits the box, else from the apparent size).
 """
 from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import List, Optional, Tuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from procan_ros.cube_geometry import box_edges, ray_hits
 
 EDGE_M = 0.1
 SILHOUETTE_MEAN = EDGE_M * (1 + math.sqrt(3)) / 2          # 1 to √3 edge widths, mid value
@@ -94,9 +110,17 @@ class Measurement:
 
 @dataclass
 class SensorModel:
-    pixel_std: float = 2.0        # box-centre noise (px)
-    laser_std: float = 0.002      # laser noise (m)
-    size_gate_sigma: float = 3.0  # laser accepted when within this many σ of the size estimate
+    """Noise models of the measurements (σ are standard deviations)."""
+
+    pixel_std: float = 2.0           # box-edge noise (px), each edge independent
+    laser_std: float = 0.002         # laser range noise (m)
+    size_gate_sigma: float = 3.0     # track start: laser used when within this many σ of the size estimate
+    laser_clutter_prob: float = 0.05  # a finite reading that did not come from the cube
+    laser_max_range: float = 2.0     # clutter readings uniform over [0, this] (m)
+    laser_miss_prob: float = 0.02    # no return although the beam is on the cube
+    border_margin: float = 2.0       # box edges this close to the image border are dropped (px)
+    use_size: bool = True            # all four box edges (bearing + apparent size), else centre only
+    use_laser: bool = True
 
 
 def size_range(det: Detection, k: Intrinsics) -> Tuple[float, float]:
@@ -144,107 +168,338 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
     return Measurement(det.stamp, cam_p + cam_r @ p_cam, cam_r @ cov_cam @ cam_r.T, source)
 
 
+Pose = Tuple[np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the sensors gave at ``stamp``: a detection box, a laser reading, or both.
+
+    ``camera``/``laser``: (position, rotation) of ``camera_optical``/``laser`` in ``world`` at
+    ``stamp`` (from the joint states and the base odometry).
+    """
+
+    stamp: float
+    intrinsics: Intrinsics
+    camera: Pose
+    detection: Optional[Detection] = None
+    laser: Optional[Pose] = None
+    laser_range: Optional[float] = None
+
+
 @dataclass
 class TrackState:
+    """Rao-Blackwellised state: per orientation hypothesis a Kalman estimate of the centre and
+    velocity (``xs`` (N, 6) m, m/s in world; ``ps`` (N, 6, 6)) and a weight. ``x``/``p`` are the
+    moment-matched mixture (what is published)."""
+
     stamp: float
-    x: np.ndarray     # (6,) position m, velocity m/s (world)
-    p: np.ndarray     # (6, 6)
+    xs: np.ndarray
+    ps: np.ndarray
+    rotations: np.ndarray  # (N, 3, 3) orientation hypotheses, cube → world
+    log_w: np.ndarray      # (N,) normalised log weights
+
+    def __post_init__(self):
+        self.x, self.p = _collapse(np.exp(self.log_w), self.xs, self.ps)
+
+
+@dataclass
+class UpdateInfo:
+    accepted: bool
+    reason: str = ""                 # why not accepted
+    laser_on_target: Optional[float] = None  # posterior probability that the reading hit the cube
+    d2: float = 0.0                  # gate statistic of the detection
+
+
+def _normalise(log_w: np.ndarray) -> np.ndarray:
+    m = np.max(log_w)
+    return log_w - (m + math.log(np.sum(np.exp(log_w - m))))
+
+
+def _collapse(w: np.ndarray, xk: np.ndarray, pk: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Moment-match a Gaussian mixture (weights (N,), means (N, 6), covariances (N, 6, 6))."""
+    x = w @ xk
+    dx = xk - x
+    p = np.einsum("n,nij->ij", w, pk) + np.einsum("n,ni,nj->ij", w, dx, dx)
+    return x, 0.5 * (p + p.T)
+
+
+def _kalman_batch(xs, ps, h, jac3, z, r):
+    """One Kalman update per hypothesis: priors ``xs`` (N, 6), ``ps`` (N, 6, 6), predicted
+    ``h`` (N, m) with Jacobian w.r.t. the centre ``jac3`` (N, m, 3), measurement ``z`` (m,),
+    noise ``r`` (m, m). Returns posterior means (N, 6), covariances (N, 6, 6), log likelihoods
+    (N,) and Mahalanobis distances² (N,)."""
+    pht = ps[:, :, :3] @ np.swapaxes(jac3, 1, 2)         # P Hᵀ (N, 6, m)
+    s = jac3 @ pht[:, :3, :] + r                          # (N, m, m)
+    s_inv = np.linalg.inv(s)
+    nu = z - h
+    s_nu = (s_inv @ nu[:, :, None])[..., 0]
+    d2 = np.sum(nu * s_nu, axis=1)
+    _, logdet = np.linalg.slogdet(s)
+    loglik = -0.5 * (d2 + logdet + h.shape[1] * math.log(2 * math.pi))
+    gain = pht @ s_inv                                    # (N, 6, m)
+    xk = xs + (pht @ s_nu[:, :, None])[..., 0]
+    pk = ps - gain @ np.swapaxes(pht, 1, 2)
+    return xk, 0.5 * (pk + np.swapaxes(pk, 1, 2)), loglik, d2
 
 
 @dataclass
 class TargetTracker:
-    """Constant-velocity Kalman filter of the target centre in ``world``, robust to late,
-    out-of-order and outlier measurements."""
+    """Gaussian-sum filter of the target centre in ``world`` over cube-orientation hypotheses,
+    robust to late, out-of-order and outlier measurements (see the module docstring)."""
 
-    accel_std: float = 0.05          # process noise: white acceleration (m/s²)
-    gate: float = CHI2_3DOF_GATE
-    lost_timeout: float = 2.0        # s without an accepted measurement
-    history: float = 2.0             # s of measurements kept for re-filtering
-    initial_velocity_std: float = 0.05
+    model: SensorModel = field(default_factory=SensorModel)
+    edge_m: float = EDGE_M
+    accel_std: float = 0.002         # process noise: white acceleration (m/s²); a free CubeSat only drifts
+    gate_prob: float = 0.999         # χ² gate of a detection (on the best hypothesis)
+    lost_timeout: float = 2.0        # s without an accepted detection
+    history: float = 2.0             # s of observations kept for re-filtering
+    initial_velocity_std: float = 0.01  # m/s: the target is expected at rest or drifting slowly
+    hypotheses: int = 512            # orientation hypotheses kept while tracking
+    initial_hypotheses: int = 4096   # drawn at track start (the first resample thins them)
+    resample_ess: float = 0.5        # resample when the effective sample size drops below this fraction
+    jitter_rad: float = 0.01         # rotation jitter of resampled hypotheses (rad)
+    rotation_diffusion: float = 0.002  # orientation random walk (rad/√s): a pushed CubeSat turns
+    max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
+    iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
+    weight_tempering: float = 0.3    # hypothesis weights use likelihood^this (< 1: slower, safer)
+    initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
+    seed: int = 0
     state: Optional[TrackState] = None
     accepted: int = 0
     rejected: int = 0
     reordered: int = 0
     too_old: int = 0
+    laser_used: int = 0
     last_accepted: Optional[float] = None
-    _log: List[Tuple[float, Measurement]] = field(default_factory=list)
-    _states: List[TrackState] = field(default_factory=list)  # state after each logged measurement
-    _base: Optional[TrackState] = None  # state before the first logged measurement (trimmed ones)
+    last_info: Optional[UpdateInfo] = None
+    _log: List[Tuple[float, Observation]] = field(default_factory=list)
+    _states: List[Optional[TrackState]] = field(default_factory=list)  # state after each logged observation
+    _base: Optional[TrackState] = None  # state before the first logged observation
 
+    # --- public API -----------------------------------------------------------------------
     def tracking(self, now: float) -> bool:
         return self.state is not None and self.last_accepted is not None \
             and now - self.last_accepted <= self.lost_timeout
 
-    def _predict(self, st: TrackState, t: float) -> TrackState:
+    def add(self, obs: Observation) -> bool:
+        """Apply an observation (any order). Returns True when it was used (a detection that
+        passed the gate, or a laser reading applied to the track)."""
+        obs = self._sanitise(obs)
+        if obs is None:
+            self.rejected += 1
+            self.last_info = UpdateInfo(False, "invalid")
+            return False
+        if obs.detection is not None and self.state is not None and not self.tracking(obs.stamp) \
+                and obs.stamp > self.state.stamp:
+            self.reset()  # track lost: start over from this detection
+        if self._base is not None and self._log and obs.stamp < self._log[0][0]:
+            self.too_old += 1  # older than the kept history: cannot be re-filtered
+            self.rejected += 1
+            self.last_info = UpdateInfo(False, "older than the history")
+            return False
+        times = [t for t, _ in self._log]
+        idx = bisect.bisect_right(times, obs.stamp)
+        if idx < len(self._log):
+            self.reordered += 1
+        self._log.insert(idx, (obs.stamp, obs))
+        info = self._refilter(idx, obs)
+        self._trim()
+        self.last_info = info
+        if info.accepted:
+            self.accepted += 1
+            if obs.detection is not None:
+                self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
+            if info.laser_on_target is not None and info.laser_on_target > 0.5:
+                self.laser_used += 1
+        else:
+            self.rejected += 1
+        return info.accepted
+
+    def estimate(self, t: Optional[float] = None) -> Optional[TrackState]:
+        """The estimate at time ``t`` (default: the last observation's time), predicted forward
+        (orientation hypotheses are not diffused by this prediction)."""
+        if self.state is None:
+            return None
+        return self.state if t is None else self._predict(self.state, t, diffuse=False)
+
+    def orientation_spread(self) -> float:
+        """Effective sample size fraction of the orientation hypotheses (1: undecided)."""
+        if self.state is None:
+            return 1.0
+        w = np.exp(self.state.log_w)
+        return float(1.0 / np.sum(w ** 2) / len(w))
+
+    def reset(self) -> None:
+        self.state = None
+        self.last_accepted = None
+        self._log, self._states, self._base = [], [], None
+
+    # --- filter -----------------------------------------------------------------------------
+    @staticmethod
+    def _sanitise(obs: Observation) -> Optional[Observation]:
+        """Drop what cannot be used: a NaN/negative laser reading (a dropout) or one without a
+        laser pose is removed; an observation with non-finite poses or box, or with nothing
+        left, is invalid (None)."""
+        arrays = [obs.camera[0], obs.camera[1]]
+        if obs.detection is not None:
+            d = obs.detection
+            arrays.append([d.u_min, d.v_min, d.u_max, d.v_max])
+        if obs.laser is not None:
+            arrays += [obs.laser[0], obs.laser[1]]
+        if not math.isfinite(obs.stamp) or not all(np.all(np.isfinite(np.asarray(a, dtype=float)))
+                                                    for a in arrays):
+            return None
+        r = obs.laser_range
+        if r is not None and (obs.laser is None or math.isnan(r) or r < 0.0):
+            obs = replace(obs, laser_range=None)
+        if obs.detection is None and obs.laser_range is None:
+            return None
+        return obs
+
+    def _rng(self, stamp: float, salt: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, salt, int(round(stamp * 1e6)) & 0xFFFFFFFFFFFF])
+
+    def _predict(self, st: TrackState, t: float, diffuse: bool = True) -> TrackState:
         dt = max(0.0, t - st.stamp)
         f = np.eye(6)
         f[:3, 3:] = np.eye(3) * dt
         q1 = np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]]) * self.accel_std ** 2
-        q = np.kron(q1, np.eye(3))
-        return TrackState(t, f @ st.x, f @ st.p @ f.T + q)
+        rot = st.rotations
+        if diffuse and dt > 0 and self.rotation_diffusion > 0:
+            noise = self._rng(t, 1).normal(0.0, self.rotation_diffusion * math.sqrt(dt), (len(rot), 3))
+            rot = rot @ Rotation.from_rotvec(noise).as_matrix()
+        return TrackState(t, st.xs @ f.T, f @ st.ps @ f.T + np.kron(q1, np.eye(3)), rot, st.log_w)
 
-    def _update(self, st: TrackState, m: Measurement) -> Tuple[Optional[TrackState], float]:
-        h = np.hstack([np.eye(3), np.zeros((3, 3))])
-        s = h @ st.p @ h.T + m.covariance
-        innov = m.position - h @ st.x
-        d2 = float(innov @ np.linalg.solve(s, innov))
-        if d2 > self.gate:
-            return None, d2
-        k = st.p @ h.T @ np.linalg.inv(s)
-        i_kh = np.eye(6) - k @ h
-        p = i_kh @ st.p @ i_kh.T + k @ m.covariance @ k.T  # Joseph form
-        return TrackState(st.stamp, st.x + k @ innov, p), d2
-
-    def _start(self, m: Measurement) -> TrackState:
+    def _start(self, obs: Observation) -> Optional[TrackState]:
+        if obs.detection is None:
+            return None
+        m = centre_measurement(obs.detection, obs.intrinsics, obs.camera, obs.laser,
+                               obs.laser_range if self.model.use_laser else None, self.model)
+        if m is None:
+            return None
         p = np.zeros((6, 6))
-        p[:3, :3] = m.covariance
+        p[:3, :3] = 4.0 * m.covariance  # σ × 2: the same detection is applied again below
         p[3:, 3:] = np.eye(3) * self.initial_velocity_std ** 2
-        return TrackState(m.stamp, np.concatenate([m.position, np.zeros(3)]), p)
+        if self.initial_rotations is not None:
+            rot = np.array(self.initial_rotations, dtype=float).reshape(-1, 3, 3)
+        else:
+            rot = Rotation.random(int(max(self.initial_hypotheses, self.hypotheses)),
+                                  random_state=self._rng(0.0, 2)).as_matrix()
+        n = len(rot)
+        x = np.concatenate([m.position, np.zeros(3)])
+        return TrackState(obs.stamp, np.tile(x, (n, 1)), np.tile(p, (n, 1, 1)), rot,
+                          np.full(n, -math.log(n)))
 
-    def add(self, m: Measurement) -> bool:
-        """Apply a measurement (any order). Returns True when it was accepted by the gate."""
-        if not (np.all(np.isfinite(m.position)) and np.all(np.isfinite(m.covariance))):
-            self.rejected += 1
-            return False
-        if self.state is not None and not self.tracking(m.stamp) and m.stamp > self.state.stamp:
-            self.reset()  # track lost: start over from this measurement
-        if self._base is not None and self._log and m.stamp < self._log[0][0]:
-            self.too_old += 1  # older than the kept history: cannot be re-filtered
-            self.rejected += 1
-            return False
-        times = [t for t, _ in self._log]
-        idx = bisect.bisect_right(times, m.stamp)
-        if idx < len(self._log):
-            self.reordered += 1
-        self._log.insert(idx, (m.stamp, m))
-        accepted = self._refilter(idx, m)
-        self._trim()
-        return accepted
+    def _update(self, prior: Optional[TrackState], obs: Observation
+                ) -> Tuple[Optional[TrackState], UpdateInfo]:
+        """Prior (None: no track) + observation → posterior (None: still no track)."""
+        if prior is None:
+            st = self._start(obs)
+            if st is None:
+                return None, UpdateInfo(False, "no track: needs a detection inside the image")
+        else:
+            st = self._predict(prior, obs.stamp)
+        info = UpdateInfo(True)
+        if obs.detection is not None:
+            post, info = self._detection_update(st, obs)
+            if post is None:
+                return (prior if prior is None else st), info
+            st = post
+        if self.model.use_laser and obs.laser is not None and obs.laser_range is not None \
+                and not math.isnan(obs.laser_range):
+            st, info.laser_on_target = self._laser_update(st, obs)
+        elif obs.detection is None:
+            return st, UpdateInfo(False, "laser not used")
+        return self._resample(st), info
 
-    def _refilter(self, idx: int, new: Measurement) -> bool:
+    def _detection_update(self, st: TrackState, obs: Observation) -> Tuple[Optional[TrackState], UpdateInfo]:
+        k, det, mdl = obs.intrinsics, obs.detection, self.model
+        z = np.array([det.u_min, det.v_min, det.u_max, det.v_max])
+        limit = np.array([0.0, 0.0, k.width - 1.0, k.height - 1.0])
+        inside = np.abs(z - limit) > mdl.border_margin + 0.5
+        inside[:2] &= z[:2] > mdl.border_margin - 0.5
+        inside[2:] &= z[2:] < limit[2:] - mdl.border_margin
+        if mdl.use_size:
+            a = np.eye(4)[inside]
+        elif inside.all():
+            a = np.array([[0.5, 0, 0.5, 0], [0, 0.5, 0, 0.5]])
+        else:
+            a = np.zeros((0, 4))
+        if len(a) < 2:
+            return None, UpdateInfo(False, "box cut by the image border")
+        r = mdl.pixel_std ** 2 * (a @ a.T)
+        # iterated EKF: re-linearise the box edges at the updated centre while it is uncertain
+        spread = float(np.sqrt(np.max(np.trace(st.ps[:, :3, :3], axis1=1, axis2=2))))
+        iterations = self.max_iterations if spread > self.iterate_above_m else 1
+        x_lin = st.xs
+        for _ in range(iterations):
+            edges, jac, valid = box_edges(x_lin[:, :3], st.rotations, 0.5 * self.edge_m, obs.camera[0],
+                                          obs.camera[1], k.fx, k.fy, k.cx, k.cy)
+            h = edges @ a.T + np.einsum("nmi,ni->nm", a @ jac, st.xs[:, :3] - x_lin[:, :3])
+            xk, pk, loglik, d2 = _kalman_batch(st.xs, st.ps, h, a @ jac, a @ z, r)
+            x_lin = xk
+        loglik = np.where(valid, loglik, -np.inf)
+        plausible = st.log_w > np.max(st.log_w) - math.log(1e3)
+        best = float(np.min(np.where(valid & plausible, d2, np.inf)))
+        if not best <= chi2.ppf(self.gate_prob, len(a)):
+            return None, UpdateInfo(False, "gated out", d2=best)
+        log_w = _normalise(st.log_w + self.weight_tempering * loglik)
+        return TrackState(st.stamp, xk, pk, st.rotations, log_w), UpdateInfo(True, d2=best)
+
+    def _laser_update(self, st: TrackState, obs: Observation) -> Tuple[TrackState, float]:
+        """Mixture update with a laser reading: per hypothesis, the reading came from the cube
+        (if the beam enters it) or is clutter; no return (+inf) only re-weights."""
+        mdl = self.model
+        origin, rot = obs.laser
+        dist, jac, hit = ray_hits(st.xs[:, :3], st.rotations, 0.5 * self.edge_m, origin, rot[:, 0])
+        reading = float(obs.laser_range)
+        if not math.isfinite(reading):
+            lik = np.where(hit, mdl.laser_miss_prob, 1.0)
+            log_w = _normalise(st.log_w + np.log(lik))
+            return TrackState(st.stamp, st.xs, st.ps, st.rotations, log_w), 0.0
+        safe = np.where(hit, dist, reading)
+        xk, pk, loglik, _ = _kalman_batch(st.xs, st.ps, safe[:, None], jac[:, None, :], np.array([reading]),
+                                          np.array([[mdl.laser_std ** 2]]))
+        clutter = mdl.laser_clutter_prob / mdl.laser_max_range
+        from_cube = np.where(hit, (1.0 - mdl.laser_clutter_prob - mdl.laser_miss_prob) * np.exp(loglik), 0.0)
+        lik = from_cube + clutter
+        rho = from_cube / lik                              # P(reading from the cube | hypothesis)
+        dx = xk - st.xs
+        xm = st.xs + rho[:, None] * dx                      # mixture of "from the cube" and "clutter"
+        pm = rho[:, None, None] * pk + (1 - rho)[:, None, None] * st.ps \
+            + (rho * (1 - rho))[:, None, None] * np.einsum("ni,nj->nij", dx, dx)
+        log_w = _normalise(st.log_w + np.log(lik))
+        return TrackState(st.stamp, xm, pm, st.rotations, log_w), float(np.exp(log_w) @ rho)
+
+    def _resample(self, st: TrackState) -> TrackState:
+        w = np.exp(st.log_w)
+        n = int(self.hypotheses)
+        ess = 1.0 / np.sum(w ** 2)
+        if ess >= self.resample_ess * min(n, len(w)) and not (len(w) > n and ess < n):
+            return st
+        rng = self._rng(st.stamp, 3)
+        positions = (rng.random() + np.arange(n)) / n
+        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1)
+        jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (n, 3))).as_matrix()
+        return TrackState(st.stamp, st.xs[idx], st.ps[idx], st.rotations[idx] @ jitter,
+                          np.full(n, -math.log(n)))
+
+    # --- history ------------------------------------------------------------------------------
+    def _refilter(self, idx: int, new: Observation) -> UpdateInfo:
         prior = self._states[idx - 1] if idx > 0 else self._base
         states = self._states[:idx]
-        accepted_new = False
+        info_new = UpdateInfo(False, "not applied")
         for j in range(idx, len(self._log)):
-            _, meas = self._log[j]
-            if prior is None:
-                st, ok = self._start(meas), True
-            else:
-                updated, _ = self._update(self._predict(prior, meas.stamp), meas)
-                ok = updated is not None
-                st = updated if ok else self._predict(prior, meas.stamp)
-            if meas is new:
-                accepted_new = ok
+            _, obs = self._log[j]
+            st, info = self._update(prior, obs)
+            if obs is new:
+                info_new = info
             states.append(st)
             prior = st
         self._states = states
         self.state = self._states[-1]
-        if accepted_new:
-            self.accepted += 1
-            self.last_accepted = max(self.last_accepted or -math.inf, new.stamp)
-        else:
-            self.rejected += 1
-        return accepted_new
+        return info_new
 
     def _trim(self) -> None:
         if not self._log:
@@ -256,14 +511,3 @@ class TargetTracker:
             self._base = self._states[keep - 1]
             self._log = self._log[keep:]
             self._states = self._states[keep:]
-
-    def reset(self) -> None:
-        self.state = None
-        self.last_accepted = None
-        self._log, self._states, self._base = [], [], None
-
-    def estimate(self, t: Optional[float] = None) -> Optional[TrackState]:
-        """The estimate at time ``t`` (default: the last measurement's time), predicted forward."""
-        if self.state is None:
-            return None
-        return self.state if t is None else self._predict(self.state, t)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from procan_ros.target_estimator import (Detection, Intrinsics, SensorModel, TargetTracker,
-                                         centre_measurement)
+from procan_ros.target_estimator import (Detection, Intrinsics, Observation, SensorModel,
+                                         TargetTracker, centre_measurement)
 
 K = Intrinsics(489.4, 489.4, 426.5, 240.0, 853, 480)
 CORNERS = np.array(list(itertools.product((-0.05, 0.05), repeat=3)))
@@ -49,10 +49,14 @@ def ray_cube(origin, direction, centre, cube_rot):
     return near if near <= far and near > 0 else None
 
 
+SWEEP_CUBE_ROT = rot_z(0.7) @ np.array([[1, 0, 0], [0, math.cos(0.4), -math.sin(0.4)],
+                                       [0, math.sin(0.4), math.cos(0.4)]])
+
+
 def sweep(rng, n=150, centre=np.array([0.30, 0.0, 0.40]), velocity=np.zeros(3), laser=True, dt=1 / 15):
     """Camera positions along an arc 0.2-0.5 m from the target, random cube orientations."""
     out = []
-    cube_rot = rot_z(0.7) @ np.array([[1, 0, 0], [0, math.cos(0.4), -math.sin(0.4)], [0, math.sin(0.4), math.cos(0.4)]])
+    cube_rot = SWEEP_CUBE_ROT
     for i in range(n):
         t = i * dt
         c = centre + velocity * t
@@ -63,13 +67,15 @@ def sweep(rng, n=150, centre=np.array([0.30, 0.0, 0.40]), velocity=np.zeros(3), 
     return out
 
 
-def run(tracker, data, model=SensorModel(pixel_std=1.5)):
+def observations(data):
+    return [Observation(t, K, cam, det, las, reading) for t, _, (det, cam, las, reading) in data]
+
+
+def run(tracker, data):
     errors, nees = [], []
-    for t, truth, (det, cam, las, reading) in data:
-        m = centre_measurement(det, K, cam, las, reading, model)
-        if m is None:
+    for (t, truth, _), obs in zip(data, observations(data)):
+        if not tracker.add(obs):
             continue
-        tracker.add(m)
         st = tracker.estimate()
         e = st.x[:3] - truth
         errors.append(np.linalg.norm(e))
@@ -77,35 +83,62 @@ def run(tracker, data, model=SensorModel(pixel_std=1.5)):
     return np.array(errors), np.array(nees)
 
 
-GAP = ("range-fusion issue open: the box centre is not the projection of the cube centre at oblique "
-       "views (3-9 mm lateral bias at 0.3-0.45 m) and face-to-centre depth varies with orientation "
-       "(up to 3 cm): the measurement model needs the silhouette geometry")
+GAP = ("range-fusion issue open: the orientation-hypothesis filter can lock onto a wrong cube "
+       "orientation when the first estimate is far off (size-only start), then stays biased by 1-3 cm "
+       "with an overconfident covariance; seed-dependent")
 
 
-@pytest.mark.xfail(strict=True, reason=GAP)
+def rms(errors):
+    return math.sqrt(np.mean(errors ** 2))
+
+
 def test_laser_and_size_fusion_is_accurate_and_honest():
     rng = np.random.default_rng(1)
     errors, nees = run(TargetTracker(), sweep(rng))
-    settled = errors[20:]
-    assert math.sqrt(np.mean(settled ** 2)) < 0.005          # RMS < 5 mm with the laser
+    assert rms(errors[20:]) < 0.005                          # RMS < 5 mm with the laser
     assert np.mean(nees[20:] < 7.81) > 0.9                    # 95 % ellipsoid holds the truth ≥ 90 %
 
 
-@pytest.mark.xfail(strict=True, reason=GAP)
-def test_size_only_is_within_two_centimetres():
-    rng = np.random.default_rng(2)
-    errors, nees = run(TargetTracker(), sweep(rng, laser=False))
-    assert math.sqrt(np.mean(errors[20:] ** 2)) < 0.02
+@pytest.mark.parametrize("seed", [2, 3, 4, 5])
+@pytest.mark.xfail(strict=False, reason=GAP)
+def test_laser_fusion_on_other_sweeps(seed):
+    errors, nees = run(TargetTracker(seed=seed), sweep(np.random.default_rng(seed)))
+    assert rms(errors[20:]) < 0.005
     assert np.mean(nees[20:] < 7.81) > 0.9
 
 
-@pytest.mark.xfail(strict=True, reason=GAP)
+@pytest.mark.xfail(strict=False, reason=GAP)
+def test_size_only_is_within_two_centimetres():
+    rng = np.random.default_rng(2)
+    errors, nees = run(TargetTracker(), sweep(rng, laser=False))
+    assert rms(errors[20:]) < 0.02
+    assert np.mean(nees[20:] < 7.81) > 0.9
+
+
+def test_the_true_orientation_gives_millimetres_in_both_modes():
+    """The measurement model itself is exact: with the cube's orientation known (one hypothesis,
+    no jitter) laser fusion and size only both reach ~1-2 mm with an honest covariance."""
+    cube_rot = SWEEP_CUBE_ROT
+    for laser, bound in ((True, 0.003), (False, 0.004)):
+        tracker = TargetTracker(hypotheses=1, initial_rotations=cube_rot, jitter_rad=0.0, rotation_diffusion=0.0)
+        data = sweep(np.random.default_rng(1), laser=laser)
+        errors, nees = [], []
+        for (t, truth, _), obs in zip(data, observations(data)):
+            if tracker.add(obs):
+                st = tracker.estimate()
+                e = st.x[:3] - truth
+                errors.append(np.linalg.norm(e))
+                nees.append(e @ np.linalg.solve(st.p[:3, :3], e))
+        assert rms(np.array(errors[20:])) < bound
+        assert np.mean(np.array(nees[20:]) < 7.81) > 0.9
+
+
 def test_a_drifting_target_is_tracked():
     rng = np.random.default_rng(3)
     v = np.array([0.02, 0.0, -0.01])
     tracker = TargetTracker()
     errors, _ = run(tracker, sweep(rng, n=200, velocity=v))
-    assert math.sqrt(np.mean(errors[60:] ** 2)) < 0.005
+    assert rms(errors[60:]) < 0.005
     assert np.linalg.norm(tracker.estimate().x[3:] - v) < 0.005
 
 
@@ -129,26 +162,41 @@ def test_a_false_positive_is_gated_out():
     before = tracker.estimate().x.copy()
     t, truth, (det, cam, las, reading) = data[40]
     ghost = Detection(t, 40, 40, 90, 90)  # a box in a corner of the image
-    m = centre_measurement(ghost, K, cam, las, None)
-    assert not tracker.add(m)
+    assert not tracker.add(Observation(t, K, cam, ghost))
+    assert tracker.last_info.reason == "gated out"
     assert np.linalg.norm(tracker.estimate().x[:3] - before[:3]) < 0.01
     assert tracker.rejected >= 1
 
 
+def test_laser_dropouts_and_clutter_do_not_break_the_track():
+    rng = np.random.default_rng(8)
+    data = sweep(rng, n=120)
+    obs = observations(data)
+    for i in range(30, 120, 3):  # every third reading: a dropout (NaN), no return (inf) or clutter
+        o = obs[i]
+        reading = (float("nan"), float("inf"), o.laser_range + 0.3 if o.laser_range else 1.0)[i % 9 // 3]
+        obs[i] = Observation(o.stamp, K, o.camera, o.detection, o.laser, reading)
+    tracker = TargetTracker()
+    errors = []
+    for (t, truth, _), o in zip(data, obs):
+        tracker.add(o)
+        errors.append(np.linalg.norm(tracker.estimate().x[:3] - truth))
+    assert rms(np.array(errors[40:])) < 0.005
+
+
 def test_measurements_out_of_order_give_the_same_estimate():
     rng = np.random.default_rng(6)
-    data = sweep(rng, n=60)
-    meas = [centre_measurement(d, K, c, l, r) for _, _, (d, c, l, r) in data]
+    obs = observations(sweep(rng, n=60))
     ordered, shuffled = TargetTracker(), TargetTracker()
-    for m in meas:
-        ordered.add(m)
-    order = list(range(len(meas)))
+    for o in obs:
+        ordered.add(o)
+    order = list(range(len(obs)))
     for i in range(0, len(order) - 3, 4):  # swap neighbours: late by one or two frames
         order[i], order[i + 2] = order[i + 2], order[i]
     for i in order:
-        shuffled.add(meas[i])
+        shuffled.add(obs[i])
     assert shuffled.reordered > 0
-    np.testing.assert_allclose(shuffled.estimate().x, ordered.estimate().x, atol=1e-9)
+    np.testing.assert_array_equal(shuffled.estimate().x, ordered.estimate().x)
 
 
 def test_track_is_lost_after_the_timeout_and_restarts():
@@ -159,15 +207,20 @@ def test_track_is_lost_after_the_timeout_and_restarts():
     t_last = data[-1][0]
     assert tracker.tracking(t_last + 0.5) and not tracker.tracking(t_last + 1.5)
     _, truth, (det, cam, las, reading) = sweep(rng, n=1, centre=np.array([0.1, 0.2, 0.3]))[0]
-    det = Detection(t_last + 3.0, det.u_min, det.v_min, det.u_max, det.v_max)
-    assert tracker.add(centre_measurement(det, K, cam, las, reading))  # a new track, not gated out
+    t_new = t_last + 3.0
+    det = Detection(t_new, det.u_min, det.v_min, det.u_max, det.v_max)
+    assert tracker.add(Observation(t_new, K, cam, det, las, reading))  # a new track, not gated out
     assert np.linalg.norm(tracker.estimate().x[:3] - truth) < 0.02
 
 
 def test_nan_and_cut_boxes_are_rejected():
     tracker = TargetTracker()
-    from procan_ros.target_estimator import Measurement
-    assert not tracker.add(Measurement(0.0, np.array([np.nan, 0, 0]), np.eye(3), "size"))
-    cut = Detection(0.0, 0.0, 100.0, 60.0, 200.0)  # touches the left border, no laser
     cam = (np.zeros(3), np.eye(3))
+    nan_box = Detection(0.0, np.nan, 100.0, 60.0, 200.0)
+    assert not tracker.add(Observation(0.0, K, cam, nan_box))
+    assert tracker.last_info.reason == "invalid"
+    cut = Detection(0.0, 0.0, 100.0, 60.0, 200.0)  # touches the left border, no laser
     assert centre_measurement(cut, K, cam, cam, None) is None
+    assert not tracker.add(Observation(0.0, K, cam, cut))
+    assert tracker.state is None
+    assert not tracker.add(Observation(0.0, K, cam, None, cam, 0.3))  # laser alone cannot start a track
