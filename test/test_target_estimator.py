@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from procan_ros.target_estimator import (Detection, Intrinsics, Observation, SensorModel,
+from procan_ros.target_estimator import (Detection, Intrinsics, Observation,
                                          TargetTracker, centre_measurement)
 
 K = Intrinsics(489.4, 489.4, 426.5, 240.0, 853, 480)

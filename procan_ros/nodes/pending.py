@@ -9,7 +9,6 @@ import sys
 
 PENDING = {
     "detector": "YOLO-style CubeSat detector (issue: the detector)",
-    "range_fusion": "camera bearing + laser range fusion (issue: range fusion)",
     "controller": "GJM-based capture controller (issue: capture)",
 }
 
@@ -22,10 +21,6 @@ def _pending(name: str) -> int:
 
 def detector() -> int:
     return _pending("detector")
-
-
-def range_fusion() -> int:
-    return _pending("range_fusion")
 
 
 def controller() -> int:

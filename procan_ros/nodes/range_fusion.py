@@ -1,0 +1,280 @@
+"""``range_fusion`` node: detections + camera info + laser + robot state → tracked target centre.
+
+Subscribes ``/detector/detections`` (PointCloud2 table, :mod:`procan_ros.detection_msg`),
+``/camera/camera_info``, ``/laser/range`` (sensor-data QoS), ``/joint_states`` and ``/base/odom``
+(the camera and laser poses at each measurement's stamp: :mod:`procan_ros.sensor_poses`).
+Publishes ``/target/estimate`` (geometry_msgs/PoseWithCovarianceStamped, frame ``base_link`` at the
+measurement's stamp; position = the CubeSat centre, covariance of the position in m²; the
+orientation is not estimated: identity with variance 1e6), ``/target/estimate_world`` (the same in
+``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
+NO_TRACK, values ``stamp``, ``laser_on_target``, ``orientation_ess``; transient-local, on every
+change and at 2 Hz) and ``/diagnostics``. The filter is :class:`procan_ros.target_estimator.TargetTracker`.
+
+Bad input is dropped and counted (warnings throttled to one per 2 s): detections before any
+camera_info, a malformed detections table, NaN laser readings (dropouts), readings outside the
+Range message's [min_range, max_range] that are not +inf (no return), malformed joint states or
+odometry, measurements whose robot state is stale (a gap in the state stream, or older than the
+buffer).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import List, Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, Range
+from std_msgs.msg import Header
+
+from procan_ros.detection_msg import msg_to_boxes
+from procan_ros.nodes.node_runtime import (ParameterError, declare, positive, probability, run,
+                                          seconds_from_stamp, stamp_from_seconds)
+from procan_ros.robot_config import JOINT_NAMES
+from procan_ros.sensor_poses import SensorPoses
+from procan_ros.target_estimator import Detection, Intrinsics, Observation, SensorModel, TargetTracker
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+UNKNOWN_ORIENTATION_VAR = 1e6
+
+
+class RangeFusionNode(Node):
+    def __init__(self):
+        super().__init__("range_fusion")
+        p = lambda name, default, text: declare(self, name, default, text)  # noqa: E731
+        model = SensorModel(
+            pixel_std=positive("pixel_std_px", p("pixel_std_px", 2.0, "box-edge noise of the detector (px)")),
+            laser_std=positive("laser_std_m", p("laser_std_m", 0.002, "laser range noise (m)")),
+            laser_clutter_prob=probability("laser_clutter_prob", p(
+                "laser_clutter_prob", 0.05, "probability that a finite reading did not come from the CubeSat")),
+            laser_miss_prob=probability("laser_miss_prob", p(
+                "laser_miss_prob", 0.02, "probability of no return although the beam is on the CubeSat")),
+            use_size=bool(p("use_size", True, "use the box edges (apparent size); false: box centre only")),
+            use_laser=bool(p("use_laser", True, "use the laser range")))
+        hyp = int(p("hypotheses", 512, "orientation hypotheses kept while tracking"))
+        if hyp < 1:
+            raise ParameterError("hypotheses", f"must be >= 1, got {hyp}")
+        self.tracker = TargetTracker(
+            model=model, hypotheses=hyp,
+            lost_timeout=positive("lost_timeout_s", p("lost_timeout_s", 2.0, "track lost after this long without a detection (s)")),
+            history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
+            accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.002, "target process noise (m/s²)"), True),
+            seed=int(p("seed", 0, "seed of the orientation hypotheses")))
+        self.min_score = probability("min_score", p("min_score", 0.25, "detections below this score are ignored"))
+        self.poses = SensorPoses(
+            max_gap=positive("max_state_gap_s", p("max_state_gap_s", 0.05, "largest gap of robot state interpolated (s)")),
+            horizon=positive("state_buffer_s", p("state_buffer_s", 3.0, "robot state kept (s)")))
+        self.max_wait = positive("max_wait_s", p("max_wait_s", 0.5, "how long (stamp time) a measurement waits for its robot state (s)"))
+        self.intrinsics: Optional[Intrinsics] = None
+        self.pending: List[tuple] = []
+        self.counts = {k: 0 for k in ("detections", "no_detection", "detections_before_camera_info",
+                                      "detections_malformed", "laser_readings", "laser_dropouts",
+                                      "laser_out_of_range", "joint_states_rejected", "odom_rejected",
+                                      "stale_state", "estimates_published")}
+        self.latency_s: List[float] = []
+        self._last_warn = {}
+        self._status_key = None
+        self.pub_est = self.create_publisher(PoseWithCovarianceStamped, "/target/estimate", RELIABLE)
+        self.pub_est_world = self.create_publisher(PoseWithCovarianceStamped, "/target/estimate_world", RELIABLE)
+        self.pub_status = self.create_publisher(DiagnosticStatus, "/target/status", LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.create_subscription(PointCloud2, "/detector/detections", self._on_detections, qos_profile_sensor_data)
+        self.create_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, qos_profile_sensor_data)
+        self.create_subscription(Range, "/laser/range", self._on_range, qos_profile_sensor_data)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
+        self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
+        # wall-clock timers: they also run before /clock starts and while the sim is paused
+        from rclpy.clock import Clock, ClockType
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.5, self._publish_status, clock=steady)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._publish_status()
+
+    # --- helpers ------------------------------------------------------------------------------
+    def _warn(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -1e9) > 2.0:
+            self.get_logger().warning(f"{text} ({self.counts.get(key, 0)} so far)")
+            self._last_warn[key] = now
+
+    def _count(self, key: str, text: Optional[str] = None) -> None:
+        self.counts[key] += 1
+        if text:
+            self._warn(key, text)
+
+    # --- inputs -------------------------------------------------------------------------------
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        k = list(msg.k)
+        if len(k) != 9 or not all(math.isfinite(x) for x in k) or k[0] <= 0 or k[4] <= 0 \
+                or msg.width == 0 or msg.height == 0:
+            return
+        self.intrinsics = Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
+
+    def _on_detections(self, msg: PointCloud2) -> None:
+        self.counts["detections"] += 1
+        if self.intrinsics is None:
+            self._count("detections_before_camera_info", "detections dropped: no /camera/camera_info yet")
+            return
+        try:
+            boxes = [b for b in msg_to_boxes(msg) if b.score >= self.min_score]
+        except ValueError as exc:
+            self._count("detections_malformed", f"/detector/detections dropped: {exc}")
+            return
+        if not boxes:
+            self.counts["no_detection"] += 1
+            return
+        best = max(boxes, key=lambda b: b.score)
+        t = seconds_from_stamp(msg.header.stamp)
+        det = Detection(t, best.u_min, best.v_min, best.u_max, best.v_max, best.score)
+        self._queue(("detection", t, det, time.monotonic()))
+
+    def _on_range(self, msg: Range) -> None:
+        self.counts["laser_readings"] += 1
+        r = float(msg.range)
+        if math.isnan(r):
+            self.counts["laser_dropouts"] += 1
+            return
+        if not (math.isinf(r) and r > 0) and not (msg.min_range <= r <= msg.max_range):
+            self._count("laser_out_of_range", f"/laser/range reading {r!r} outside "
+                        f"[{msg.min_range}, {msg.max_range}] dropped")
+            return
+        self.tracker.model.laser_max_range = float(msg.max_range) or self.tracker.model.laser_max_range
+        self._queue(("laser", seconds_from_stamp(msg.header.stamp), r, time.monotonic()))
+
+    def _on_joints(self, msg: JointState) -> None:
+        try:
+            if list(msg.name) != list(JOINT_NAMES):
+                raise ValueError(f"expected joints {JOINT_NAMES}, got {list(msg.name)}")
+            self.poses.add_joints(seconds_from_stamp(msg.header.stamp), list(msg.position))
+        except ValueError as exc:
+            self._count("joint_states_rejected", f"/joint_states dropped: {exc}")
+            return
+        self._drain()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        try:
+            self.poses.add_base(seconds_from_stamp(msg.header.stamp), [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+        except ValueError as exc:
+            self._count("odom_rejected", f"/base/odom dropped: {exc}")
+            return
+        self._drain()
+
+    # --- fusion -------------------------------------------------------------------------------
+    def _queue(self, item: tuple) -> None:
+        self.pending.append(item)
+        self._drain()
+
+    def _drain(self) -> None:
+        newest = self.poses.newest()
+        keep = []
+        for item in sorted(self.pending, key=lambda it: it[1]):
+            t = item[1]
+            status, poses = self.poses.poses(t)
+            if status == "pending":
+                if newest is not None and newest - t > self.max_wait:
+                    self._count("stale_state", "measurement dropped: no robot state for its stamp")
+                else:
+                    keep.append(item)
+                continue
+            if status == "stale":
+                self._count("stale_state", "measurement dropped: robot state around its stamp is missing or too old")
+                continue
+            self._apply(item, poses)
+        self.pending = keep
+
+    def _apply(self, item: tuple, poses: dict) -> None:
+        kind, t, payload, received = item
+        if self.intrinsics is None:
+            return
+        cam, las = poses["camera_optical"], poses["laser"]
+        if kind == "detection":
+            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las)
+        else:
+            obs = Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
+        accepted = self.tracker.add(obs)
+        if accepted and kind == "detection":
+            self._publish_estimate(t)
+            self.latency_s.append(time.monotonic() - received)
+            del self.latency_s[:-200]
+        self._publish_status()
+
+    # --- outputs ------------------------------------------------------------------------------
+    def _publish_estimate(self, t: float) -> None:
+        st = self.tracker.estimate(t)
+        base = self.poses.base_pose(t)
+        if st is None or base is None:
+            return
+        stamp = stamp_from_seconds(t)
+        b_p, b_r = base
+        pos_b = b_r.T @ (st.x[:3] - b_p)
+        cov_b = b_r.T @ st.p[:3, :3] @ b_r
+        self.pub_est.publish(self._pose_msg(stamp, "base_link", pos_b, cov_b))
+        self.pub_est_world.publish(self._pose_msg(stamp, "world", st.x[:3], st.p[:3, :3]))
+        self.counts["estimates_published"] += 1
+
+    @staticmethod
+    def _pose_msg(stamp, frame: str, pos: np.ndarray, cov3: np.ndarray) -> PoseWithCovarianceStamped:
+        msg = PoseWithCovarianceStamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame
+        msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = (float(v) for v in pos)
+        msg.pose.pose.orientation.w = 1.0
+        cov = np.zeros((6, 6))
+        cov[:3, :3] = 0.5 * (cov3 + cov3.T)
+        cov[3:, 3:] = np.eye(3) * UNKNOWN_ORIENTATION_VAR
+        msg.pose.covariance = [float(v) for v in cov.ravel()]
+        return msg
+
+    def track_status(self) -> str:
+        tr = self.tracker
+        if tr.state is None:
+            return "NO_TRACK"
+        return "TRACKING" if tr.tracking(self.poses.newest() or tr.state.stamp) else "LOST"
+
+    def _publish_status(self) -> None:
+        tr = self.tracker
+        status = self.track_status()
+        level = DiagnosticStatus.OK if status == "TRACKING" else DiagnosticStatus.WARN
+        info = tr.last_info
+        values = {"stamp": f"{tr.last_accepted:.6f}" if tr.last_accepted is not None else "",
+                  "laser_on_target": f"{info.laser_on_target:.3f}" if info and info.laser_on_target is not None else "",
+                  "orientation_ess": f"{tr.orientation_spread():.3f}"}
+        msg = DiagnosticStatus(level=level, name="range_fusion/track", message=status, hardware_id="cubesat")
+        msg.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self.pub_status.publish(msg)
+        if status != self._status_key:
+            self.get_logger().info(f"track: {status}")
+            self._status_key = status
+
+    def _publish_diagnostics(self) -> None:
+        tr = self.tracker
+        values = dict(self.counts)
+        values.update(accepted=tr.accepted, rejected=tr.rejected, reordered=tr.reordered,
+                      too_old=tr.too_old, laser_used=tr.laser_used, pending=len(self.pending))
+        if self.latency_s:
+            lat = np.array(self.latency_s)
+            values.update(latency_median_ms=round(float(np.median(lat)) * 1e3, 2),
+                          latency_p95_ms=round(float(np.percentile(lat, 95)) * 1e3, 2))
+        bad = sum(self.counts[k] for k in ("detections_before_camera_info", "detections_malformed",
+                                           "laser_out_of_range", "joint_states_rejected", "odom_rejected",
+                                           "stale_state"))
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
+                                  name="range_fusion", hardware_id="cubesat", message=self.track_status())
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self.pub_diag.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+
+
+def main(args=None) -> int:
+    return run(RangeFusionNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
