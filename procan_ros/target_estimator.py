@@ -250,15 +250,16 @@ class TargetTracker:
 
     model: SensorModel = field(default_factory=SensorModel)
     edge_m: float = EDGE_M
-    accel_std: float = 0.002         # process noise: white acceleration (m/s²); a free CubeSat only drifts
+    accel_std: float = 0.0002        # process noise: white acceleration (m/s²); a free CubeSat only drifts
     gate_prob: float = 0.999         # χ² gate of a detection (on the best hypothesis)
     lost_timeout: float = 2.0        # s without an accepted detection
     history: float = 2.0             # s of observations kept for re-filtering
-    initial_velocity_std: float = 0.01  # m/s: the target is expected at rest or drifting slowly
-    hypotheses: int = 512            # orientation hypotheses kept while tracking
-    initial_hypotheses: int = 4096   # drawn at track start (the first resample thins them)
+    initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
+    hypotheses: int = 1024           # orientation hypotheses kept while tracking
+    initial_hypotheses: int = 8192   # drawn at track start (the first resample thins them)
     resample_ess: float = 0.5        # resample when the effective sample size drops below this fraction
     jitter_rad: float = 0.01         # rotation jitter of resampled hypotheses (rad)
+    jitter_position_m: float = 0.0   # centre variance added to resampled hypotheses (std, m)
     rotation_diffusion: float = 0.002  # orientation random walk (rad/√s): a pushed CubeSat turns
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
@@ -480,9 +481,12 @@ class TargetTracker:
             return st
         rng = self._rng(st.stamp, 3)
         positions = (rng.random() + np.arange(n)) / n
-        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), n - 1)
+        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), len(w) - 1)
         jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (n, 3))).as_matrix()
-        return TrackState(st.stamp, st.xs[idx], st.ps[idx], st.rotations[idx] @ jitter,
+        ps = st.ps[idx]
+        if self.jitter_position_m > 0:
+            ps = ps + np.diag([self.jitter_position_m ** 2] * 3 + [0.0] * 3)
+        return TrackState(st.stamp, st.xs[idx], ps, st.rotations[idx] @ jitter,
                           np.full(n, -math.log(n)))
 
     # --- history ------------------------------------------------------------------------------

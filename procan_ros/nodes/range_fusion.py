@@ -58,14 +58,16 @@ class RangeFusionNode(Node):
                 "laser_miss_prob", 0.02, "probability of no return although the beam is on the CubeSat")),
             use_size=bool(p("use_size", True, "use the box edges (apparent size); false: box centre only")),
             use_laser=bool(p("use_laser", True, "use the laser range")))
-        hyp = int(p("hypotheses", 512, "orientation hypotheses kept while tracking"))
+        hyp = int(p("hypotheses", 1024, "orientation hypotheses kept while tracking"))
         if hyp < 1:
             raise ParameterError("hypotheses", f"must be >= 1, got {hyp}")
         self.tracker = TargetTracker(
             model=model, hypotheses=hyp,
             lost_timeout=positive("lost_timeout_s", p("lost_timeout_s", 2.0, "track lost after this long without a detection (s)")),
             history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
-            accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.002, "target process noise (m/s²)"), True),
+            accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
+            initial_velocity_std=positive("initial_velocity_std_m_s", p(
+                "initial_velocity_std_m_s", 0.002, "prior std of the target's velocity at track start (m/s)"), True),
             seed=int(p("seed", 0, "seed of the orientation hypotheses")))
         self.min_score = probability("min_score", p("min_score", 0.25, "detections below this score are ignored"))
         self.poses = SensorPoses(
