@@ -203,6 +203,17 @@ class TrackState:
         self.x, self.p = _collapse(np.exp(self.log_w), self.xs, self.ps)
 
 
+@dataclass(frozen=True)
+class Estimate:
+    """What the tracker publishes: the centre (m) and velocity (m/s) in ``world`` at ``stamp``
+    and the position covariance (m²) including the model-error floor."""
+
+    stamp: float
+    position: np.ndarray
+    velocity: np.ndarray
+    covariance: np.ndarray
+
+
 @dataclass
 class UpdateInfo:
     accepted: bool
@@ -264,6 +275,7 @@ class TargetTracker:
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
     weight_tempering: float = 0.3    # hypothesis weights use likelihood^this (< 1: slower, safer)
+    covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
     seed: int = 0
     state: Optional[TrackState] = None
@@ -323,6 +335,16 @@ class TargetTracker:
         if self.state is None:
             return None
         return self.state if t is None else self._predict(self.state, t, diffuse=False)
+
+    def published(self, t: Optional[float] = None) -> Optional[Estimate]:
+        """The estimate to publish: :meth:`estimate` with the covariance floor — the filter's own
+        covariance does not cover what the model leaves out (detector box bias, the orientation
+        cloud thinned by resampling), which measured 1-3 mm in the world sweeps."""
+        st = self.estimate(t)
+        if st is None:
+            return None
+        cov = st.p[:3, :3] + np.eye(3) * self.covariance_floor_m ** 2
+        return Estimate(st.stamp, st.x[:3].copy(), st.x[3:].copy(), cov)
 
     def orientation_spread(self) -> float:
         """Effective sample size fraction of the orientation hypotheses (1: undecided)."""

@@ -76,10 +76,10 @@ def run(tracker, data):
     for (t, truth, _), obs in zip(data, observations(data)):
         if not tracker.add(obs):
             continue
-        st = tracker.estimate()
-        e = st.x[:3] - truth
+        est = tracker.published()
+        e = est.position - truth
         errors.append(np.linalg.norm(e))
-        nees.append(e @ np.linalg.solve(st.p[:3, :3], e))
+        nees.append(e @ np.linalg.solve(est.covariance, e))
     return np.array(errors), np.array(nees)
 
 

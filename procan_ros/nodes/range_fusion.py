@@ -68,6 +68,8 @@ class RangeFusionNode(Node):
             accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
             initial_velocity_std=positive("initial_velocity_std_m_s", p(
                 "initial_velocity_std_m_s", 0.002, "prior std of the target's velocity at track start (m/s)"), True),
+            covariance_floor_m=positive("covariance_floor_m", p(
+                "covariance_floor_m", 0.002, "model-error std added to the published covariance (m)"), True),
             seed=int(p("seed", 0, "seed of the orientation hypotheses")))
         self.min_score = probability("min_score", p("min_score", 0.25, "detections below this score are ignored"))
         self.poses = SensorPoses(
@@ -210,16 +212,16 @@ class RangeFusionNode(Node):
 
     # --- outputs ------------------------------------------------------------------------------
     def _publish_estimate(self, t: float) -> None:
-        st = self.tracker.estimate(t)
+        est = self.tracker.published(t)
         base = self.poses.base_pose(t)
-        if st is None or base is None:
+        if est is None or base is None:
             return
         stamp = stamp_from_seconds(t)
         b_p, b_r = base
-        pos_b = b_r.T @ (st.x[:3] - b_p)
-        cov_b = b_r.T @ st.p[:3, :3] @ b_r
+        pos_b = b_r.T @ (est.position - b_p)
+        cov_b = b_r.T @ est.covariance @ b_r
         self.pub_est.publish(self._pose_msg(stamp, "base_link", pos_b, cov_b))
-        self.pub_est_world.publish(self._pose_msg(stamp, "world", st.x[:3], st.p[:3, :3]))
+        self.pub_est_world.publish(self._pose_msg(stamp, "world", est.position, est.covariance))
         self.counts["estimates_published"] += 1
 
     @staticmethod
