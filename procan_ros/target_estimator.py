@@ -274,7 +274,8 @@ class TargetTracker:
     rotation_diffusion: float = 0.002  # orientation random walk (rad/√s): a pushed CubeSat turns
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
-    weight_tempering: float = 0.3    # hypothesis weights use likelihood^this (< 1: slower, safer)
+    weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
+    max_gated_in_a_row: int = 5      # this many detections gated out in a row: the track is wrong, restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
     seed: int = 0
@@ -284,8 +285,10 @@ class TargetTracker:
     reordered: int = 0
     too_old: int = 0
     laser_used: int = 0
+    restarts: int = 0
     last_accepted: Optional[float] = None
     last_info: Optional[UpdateInfo] = None
+    _gated_run: int = 0
     _log: List[Tuple[float, Observation]] = field(default_factory=list)
     _states: List[Optional[TrackState]] = field(default_factory=list)  # state after each logged observation
     _base: Optional[TrackState] = None  # state before the first logged observation
@@ -318,6 +321,15 @@ class TargetTracker:
         self._log.insert(idx, (obs.stamp, obs))
         info = self._refilter(idx, obs)
         self._trim()
+        if obs.detection is not None:
+            self._gated_run = self._gated_run + 1 if info.reason == "gated out" else 0
+            if self._gated_run >= self.max_gated_in_a_row:
+                # the boxes keep disagreeing with the track: it locked onto a wrong solution (or
+                # the target was pushed); start a new track from this detection
+                self.reset()
+                self.restarts += 1
+                self._log.insert(0, (obs.stamp, obs))
+                info = self._refilter(0, obs)
         self.last_info = info
         if info.accepted:
             self.accepted += 1
@@ -356,6 +368,7 @@ class TargetTracker:
     def reset(self) -> None:
         self.state = None
         self.last_accepted = None
+        self._gated_run = 0
         self._log, self._states, self._base = [], [], None
 
     # --- filter -----------------------------------------------------------------------------

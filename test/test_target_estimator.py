@@ -83,10 +83,6 @@ def run(tracker, data):
     return np.array(errors), np.array(nees)
 
 
-GAP = ("size only is at the edge of its bound: 15-22 mm RMS over seeds, the covariance is "
-       "not always honest (the orientation stays ambiguous without the laser)")
-
-
 def rms(errors):
     return math.sqrt(np.mean(errors ** 2))
 
@@ -105,10 +101,10 @@ def test_laser_fusion_on_other_sweeps(seed):
     assert np.mean(nees[20:] < 7.81) > 0.9
 
 
-@pytest.mark.xfail(strict=False, reason=GAP)
-def test_size_only_is_within_two_centimetres():
-    rng = np.random.default_rng(2)
-    errors, nees = run(TargetTracker(), sweep(rng, laser=False))
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_size_only_is_within_two_centimetres(seed):
+    rng = np.random.default_rng(seed)
+    errors, nees = run(TargetTracker(seed=seed), sweep(rng, laser=False))
     assert rms(errors[20:]) < 0.02
     assert np.mean(nees[20:] < 7.81) > 0.9
 
