@@ -1,0 +1,146 @@
+# Capture controller (procan_ros/rmrc.py, procan_ros/capture_phases.py), loaded and checked by
+# procan_ros/controller_config.py. Units SI, stated by each key's suffix. Frames: `world`
+# (inertial = base pose at t = 0, from /base/odom) and `base_link` (target estimate).
+# `common` holds every key; a preset overrides some of them (`./procan run --set ...` picks one).
+control_period_s: 0.02            # one command per world period (50 Hz)
+default_preset: default
+
+common:
+  # Rate limiter on the command (never a jump): |Δθ̇| per period <= this × period.
+  max_joint_acceleration_rad_s2: [3.0, 3.0, 4.0, 4.0, 40.0, 40.0]
+
+  rmrc:
+    # Weighted least-norm GJM inverse: minimise θ̇ᵀ(diag(w) + μ BᵀB)θ̇, B = base angular
+    # velocity per joint rate (−H_b⁻¹H_bm rows 3..5), so the redundancy turns the base least.
+    joint_weights: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3]
+    base_rotation_weight: 20.0      # μ (dimensionless); 0 = plain least norm
+    # Damped least squares: λ² = λmax²(1 − (σmin/ε)²) for σmin < ε.
+    damping_max: 0.03
+    sigma_threshold: 0.04
+    # Condition number κ of the task Jacobian (angular rows × condition_length_m); MoveIt Servo's
+    # 17 / 30: scale down between them, stop beyond, only when the command raises κ.
+    condition_length_m: 0.1
+    condition_slowdown: 17.0
+    condition_stop: 30.0
+    condition_probe_s: 0.05         # look-ahead (s of the command) to tell towards/away
+    # Joint limits (±joint_limit_rad of robot.yaml): frozen within the stop margin when driven
+    # outwards, outward rate capped linearly inside the slow zone.
+    limit_stop_margin_rad: 0.06
+    limit_slow_zone_rad: 0.3
+    speed_fraction: 0.95            # of ω (ω40 with the payload); the servo driver's own limit is ω
+
+  ik:                               # the APPROACH plan: damped Gauss-Newton, fixed base
+    iterations: 80
+    damping: 0.02
+    max_step_rad: 0.4
+    position_tolerance_m: 0.001
+    axis_tolerance_rad: 0.005
+    axis_weight_m: 0.1              # tool-axis rows weighted as 0.1 m per rad
+    limit_margin_rad: 0.08          # plan inside ±(limit − this)
+
+  estimate:
+    stale_after_s: 0.4              # no fresh estimate for this long: hold (zero rates)
+    lost_after_s: 2.0               # ...for this long: track lost, back to SCAN
+    max_position_std_m: 0.05        # an estimate with a larger σ (sqrt of the largest eigenvalue) is ignored
+    position_filter_s: 0.1          # first-order smoothing of the fix (world); range fusion already filters
+    velocity_filter_s: 0.3          # first-order filter of the target's velocity (world)
+
+  scan:                             # sweep two orthogonal, light wrist joints (j4, j5)
+    joints: [j4, j5]
+    # From `stowed` (tool to +y) the first waypoint swings the view to the front and up.
+    # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage.
+    waypoints: [[0.0, -0.9], [0.0, -0.4], [0.7, -0.6], [0.7, -1.3], [0.0, -1.4], [-0.7, -1.3], [-0.7, -0.6]]
+    speed_fraction: 0.8
+    gain: 3.0                       # 1/s, joint-space P gain towards the waypoint
+    waypoint_tolerance_rad: 0.03
+    timeout_s: 40.0
+    keep_out_m: 0.3                 # lost with the TCP closer than this to the last fix: back off first
+    retreat_speed_m_s: 0.05
+
+  approach:
+    # Candidate approach directions (unit, world; the tool comes in along it): face normals of an
+    # axis-aligned cube, and the line of sight from the shoulder ("radial"). The plan (IK of the
+    # pre-capture and capture poses) picks the feasible one nearest to the current joints.
+    # A plain radial approach meets an axis-aligned cube obliquely (26° in exp2_1): its
+    # cross-section (0.067 m half) then nearly fills the 0.07 m half-width cage and clips.
+    # Face normals are in the cube's frame (the world axes unless the estimate carries an orientation).
+    directions: [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+    max_tilt_rad: 0.14              # a face normal may lean this far towards the line of sight (8°: the cube's cross-section grows to 0.0565 m half)
+    standoff_m: 0.16                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
+    gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
+    speed_fraction: 0.95
+    cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint
+    replan_shift_m: 0.02            # the target estimate moved this far (world): plan again
+    predict_step_s: 0.1             # free-floating path prediction step
+    predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
+    arrive_position_m: 0.02         # pre-capture reached (or the plan's joints reached): hand over to SERVO
+    arrive_axis_rad: 0.1
+    timeout_s: 25.0
+    ik_seeds:
+      - [0.0, 1.2, 1.6, 0.0, -1.2, 0.0]
+      - [0.0, 0.8, 1.0, 0.0, 0.2, 0.0]
+      - [0.0, 1.8, 2.2, 0.0, -1.2, 0.0]
+      - [3.14, 1.2, 1.6, 0.0, -1.2, 0.0]
+    random_seeds: 12                # plus this many random (deterministic) IK starts; the seeds above are also tried turned to face the target
+    candidates_per_direction: 2     # IK solutions per direction (nearest the current joints) whose paths are predicted
+    max_plan_error_m: 0.005         # an IK solution further than this from its goal is infeasible
+    min_condition_margin: 8.0       # the planned capture pose needs κ below condition_stop − this
+    blind_s: 4.0                    # the world-frame fix of a still target is used this long while the camera looks away
+    clearance_m: 0.010              # the cage and wrist keep this far from the cube (faces along world axes) on the way
+    via_tolerance_rad: 0.08         # a via pose counts as passed within this (max joint error)
+    rotation_cost: 4.0              # plan score: weighted joint travel (rad) + this × predicted base rotation (rad)
+
+  servo:                            # reactive phase: PID on the fused error, GJM rates
+    # Axes of the PID: depth along the approach direction, lateral and vertical across it.
+    lateral: {kp: 1.5, ki: 0.2, kd: 0.05}
+    vertical: {kp: 1.5, ki: 0.2, kd: 0.05}
+    depth: {kp: 1.2, ki: 0.1, kd: 0.05}
+    integral_limit_m: 0.02          # anti wind-up: |∫e dt| per axis (m·s)
+    derivative_filter_s: 0.1
+    max_speed_m_s: 0.12             # |v_d| cap
+    axis_gain: 2.5                  # 1/s, tool axis onto the approach direction
+    max_axis_rate_rad_s: 0.8
+    lateral_gate_m: 0.008           # advance in depth only when the lateral error is below this ...
+    axis_gate_rad: 0.08             # ... and the tool axis within this of the approach direction
+    retreat_lateral_m: 0.016        # lateral error above this with the cube near the mouth: back off
+    clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
+    advance_speed_m_s: 0.06         # depth reference ramp
+    retreat_speed_m_s: 0.03
+    blind_advance_s: 1.5            # a stale track inside the clear depth: keep the last world fix this long
+    stall_s: 4.0                    # no progress this long ...
+    stall_progress_m: 0.003         # ... of more than this: out of reach / stuck
+    timeout_s: 30.0
+
+  capture:
+    position_tolerance_m: 0.012     # |target − TCP| (the world locks within 0.03)
+    velocity_tolerance_m_s: 0.02    # |relative velocity|
+    dwell_s: 0.2
+    close_timeout_s: 0.6            # no /tool/captured after closing: open, back to SERVO
+    max_attempts: 3
+
+  retract:
+    pose: stowed
+    keep_joints: [j1]               # the fold of `stowed`, j1 left where it is (exp3 works behind the base: J1 ≈ π)
+    speed_fraction: 0.9             # of ω40 (payload)
+    gain: 2.0
+    tolerance_rad: 0.03
+    timeout_s: 40.0
+
+  abort:
+    base_clearance_m: 0.2           # a target centre closer to the base centroid: "target at the base"
+    beyond_reach_m: 0.08            # further than this outside the reach bound: abort at once
+    reach_margin_m: 0.003           # inside the bound by less than this counts as outside
+
+  reach:                            # free-floating reach bound (procan_ros/reach_bound.py)
+    samples: 400
+    refine: 8
+    seed: 7
+
+presets:
+  default: {}
+  # The study's PID gains (PROCAN.md §5), read as v_d (m/s) = Kp e + Ki ∫e + Kd ė with e in m.
+  study:
+    servo:
+      lateral: {kp: 0.1, ki: 0.01, kd: 0.01}
+      depth: {kp: 0.1, ki: 0.01, kd: 0.01}
+      vertical: {kp: 0.15, ki: 0.0, kd: 0.01}

@@ -1,0 +1,810 @@
+"""The hybrid capture state machine of PROCaN (ROS-free core of the ``controller`` node).
+
+Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
+
+* **SCAN** — sweep two light wrist joints through ``scan.waypoints`` until a fresh, tracked
+  estimate arrives; then check the target (at the base / beyond any reach → ABORT) and plan.
+* **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
+  of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
+  capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
+  option (straight joint line, wrist first, arm first, elbow first) is predicted free-floating
+  (the base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose;
+  paths that sweep the tool through the cube are rejected, the shortest with the least predicted
+  base rotation wins. The arm follows it in joint space (the 6-D GJM is near-singular at the
+  folded start poses); a target that moves is re-planned.
+* **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
+  position error → v_d (world) → θ̇ = J*⁺ v_d (:func:`procan_ros.rmrc.resolve_rates`, tool axis
+  held on the approach direction, roll left to the base-rotation minimiser). Anti-clip: the depth
+  reference only advances while the lateral and axis errors are inside their gates, and backs off
+  when the lateral error grows with the cube near the cage mouth — align laterally first, then
+  advance along the tool axis with the cage open.
+* **CAPTURE** — error and relative velocity inside tolerances for ``dwell_s`` → close the tool;
+  ``/tool/captured`` → RETRACT; no capture within ``close_timeout_s`` → open, back to SERVO
+  (``max_attempts``).
+* **RETRACT** — joint-space line to ``retract.pose`` (stowed) within ω40 → **DONE**.
+* **ABORT** — with a reason: target at the base, beyond any reach, pushed out of reach, joint
+  limit / stall, timeouts, failed captures.
+
+Estimates: a stale, NaN, untracked or too uncertain estimate is ignored; without a fresh fix the
+arm holds (zero rates, through the acceleration limiter: never a jump) and after
+``estimate.lost_after_s`` goes back to SCAN. Close to the target (inside the cage's clear depth)
+the last world fix is kept for ``servo.blind_advance_s`` (the camera cannot see a cube that fills
+its view).
+
+Frames and units: the estimate is the target centre in ``base_link`` (m) with a 3×3 covariance
+(m²) and a stamp (s); base pose ``world`` → ``base_link`` (odometry: position m, quaternion
+x y z w); joints rad, rad/s. Internally the target is held in ``world`` (the CubeSat does not turn
+with the base). Outputs: joint rates j1..j6 (rad/s), tool close (bool), phase name, reason.
+The controller never sees ground truth.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import pinocchio as pin
+
+from procan_ros import dynamics as dyn
+from procan_ros import rmrc
+from procan_ros.controller_config import ControllerConfig
+from procan_ros.reach_bound import ReachBound, reach_bound
+from procan_ros.robot_config import N_JOINTS, RobotConfig
+
+
+class Phase(str, Enum):
+    SCAN = "SCAN"
+    APPROACH = "APPROACH"
+    SERVO = "SERVO"
+    CAPTURE = "CAPTURE"
+    RETRACT = "RETRACT"
+    DONE = "DONE"
+    ABORT = "ABORT"
+
+
+@dataclass
+class TargetEstimate:
+    """Fused target estimate (``/target/estimate``): centre in ``base_link`` (m), covariance
+    3×3 (m²), stamp (s, sim time), ``tracking`` false when the tracker has lost it."""
+
+    position: np.ndarray
+    covariance: np.ndarray
+    stamp: float
+    tracking: bool = True
+    orientation: Optional[np.ndarray] = None   # quaternion x y z w in base_link, if estimated
+
+
+@dataclass
+class ControlInput:
+    """One cycle's measurements. ``time`` s (sim); joints rad, rad/s (j1..j6); base pose in
+    ``world`` (m, quaternion x y z w); ``base_twist`` [v m/s; w rad/s] in ``base_link`` (optional,
+    for diagnostics); ``captured`` = ``/tool/captured``."""
+
+    time: float
+    joint_position: np.ndarray
+    joint_velocity: np.ndarray
+    base_position: np.ndarray
+    base_quaternion: np.ndarray
+    estimate: Optional[TargetEstimate] = None
+    captured: bool = False
+    base_twist: Optional[np.ndarray] = None
+
+
+@dataclass
+class ControlOutput:
+    rates: np.ndarray              # rad/s j1..j6 (/controller/commands)
+    tool_close: bool               # /tool/command
+    phase: str                     # /controller/phase
+    reason: str                    # why the phase is what it is (ABORT reasons end up in the summary)
+    info: Dict[str, object] = field(default_factory=dict)
+
+
+@dataclass
+class Plan:
+    direction: np.ndarray          # approach direction, unit, world
+    rotation: np.ndarray           # tool rotation at capture (world): x along direction, square to the faces
+    label: str
+    pre_joints: np.ndarray         # rad, IK of the pre-capture pose
+    capture_joints: np.ndarray     # rad, IK of the capture pose
+    predicted_rotation: float      # rad, base rotation along the joint-space line (estimate)
+    score: float
+    clearance: float = float("inf")  # m, least distance of the cage/wrist to the cube on the way
+    duration: float = 0.0            # s, predicted duration of the joint-space path
+    via: List[np.ndarray] = field(default_factory=list)  # joint waypoints before pre_joints
+
+
+@dataclass
+class _Pid:
+    integral: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    previous: Optional[np.ndarray] = None
+    derivative: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def reset(self):
+        self.integral[:] = 0.0
+        self.previous = None
+        self.derivative[:] = 0.0
+
+
+def approach_axes(direction) -> np.ndarray:
+    """Rows (lateral, vertical, depth) of the PID frame for an approach ``direction`` (world):
+    depth along it, vertical the world z (or x, for a near-vertical approach) made orthogonal."""
+    a = np.asarray(direction, dtype=float)
+    a = a / np.linalg.norm(a)
+    up = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    vert = up - np.dot(up, a) * a
+    vert /= np.linalg.norm(vert)
+    lat = np.cross(vert, a)
+    return np.vstack([lat, vert, a])
+
+
+def estimate_problem(est: Optional[TargetEstimate], now: float, stale_after: float,
+                     max_std: float) -> Optional[str]:
+    """Why an estimate cannot be used (None when it can)."""
+    if est is None:
+        return "no estimate"
+    if not est.tracking:
+        return "estimate not tracking"
+    try:
+        p = np.asarray(est.position, dtype=float).reshape(-1)
+        cov = np.asarray(est.covariance, dtype=float)
+        stamp = float(est.stamp)
+    except (TypeError, ValueError):
+        return "malformed estimate"
+    if p.shape != (3,) or cov.shape != (3, 3):
+        return "malformed estimate"
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(cov)) and math.isfinite(stamp)):
+        return "NaN in estimate"
+    if now - stamp > stale_after:
+        return "stale estimate"
+    if stamp > now + 1.0:
+        return "estimate from the future"
+    evals = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+    if evals.min() < -1e-12 or math.sqrt(max(evals.max(), 0.0)) > max_std:
+        return "estimate too uncertain"
+    return None
+
+
+class CaptureController:
+    """The state machine; call :meth:`step` once per control period with a :class:`ControlInput`.
+
+    ``robot``: :func:`procan_ros.robot_config.load_robot_config`; ``config``:
+    :func:`procan_ros.controller_config.load_controller_config`; ``base_mass`` kg (the scenario's);
+    ``reach``: a precomputed :class:`procan_ros.reach_bound.ReachBound` (computed here otherwise,
+    ~2 s).
+    """
+
+    def __init__(self, robot: RobotConfig, config: ControllerConfig, base_mass: float,
+                 reach: Optional[ReachBound] = None):
+        self.robot = robot
+        self.cfg = config
+        self.model = dyn.build_model(base_mass)
+        self.data = self.model.createData()
+        self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
+                                          base_mass)
+        self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joints
+        self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
+        self.payload_data = self.payload_model.createData()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        self.phase = Phase.SCAN
+        self.reason = "searching for the target"
+        self.phase_since: Optional[float] = None
+        self.last_time: Optional[float] = None
+        self.prev_rates = np.zeros(N_JOINTS)
+        self.tool_close = False
+        self.target_world: Optional[np.ndarray] = None
+        self.target_velocity = np.zeros(3)
+        self.fix_time: Optional[float] = None
+        self.fix_stamp: Optional[float] = None
+        self.plan: Optional[Plan] = None
+        self.plan_target: Optional[np.ndarray] = None
+        self.d_ref = 0.0
+        self.pid = _Pid()
+        self.scan_index = 0
+        self.dwell_since: Optional[float] = None
+        self.close_time: Optional[float] = None
+        self.attempts = 0
+        self.best_error = float("inf")
+        self.best_time: Optional[float] = None
+        self.com_world: Optional[np.ndarray] = None
+        self.events: List[Tuple[float, str, str]] = []
+        self.retract_via: Optional[List[np.ndarray]] = None
+        self.retract_goal: Optional[np.ndarray] = None
+        self.plan_rejections: Dict[str, int] = {}
+        # the cube's face axes (columns, world): the world axes unless the estimate has an orientation
+        self.target_axes = np.eye(3)
+
+    def _enter(self, phase: Phase, now: float, reason: str) -> None:
+        if phase != self.phase:
+            self.events.append((now, phase.value, reason))
+        self.phase, self.phase_since, self.reason = phase, now, reason
+        self.best_error, self.best_time = float("inf"), now
+
+    # ------------------------------------------------------------------ helpers
+    def _speed_limit(self, captured: bool) -> np.ndarray:
+        return self.robot.velocity_limit_payload if captured else self.robot.velocity_limit
+
+    def _q(self, inp: ControlInput) -> np.ndarray:
+        return dyn.configuration(inp.base_position, inp.base_quaternion, inp.joint_position)
+
+    def _update_estimate(self, inp: ControlInput, rot: np.ndarray) -> Optional[str]:
+        """Take a usable estimate into the world-frame fix; return the problem otherwise."""
+        est = self.cfg.estimate
+        problem = estimate_problem(inp.estimate, inp.time, est.stale_after_s, est.max_position_std_m)
+        if problem is not None:
+            return problem
+        stamp = float(inp.estimate.stamp)
+        if self.fix_stamp is not None and stamp <= self.fix_stamp:
+            return None  # same (or older) fix: nothing new, still usable
+        p_world = np.asarray(inp.base_position, float) + rot @ np.asarray(inp.estimate.position, float)
+        ori = inp.estimate.orientation
+        if ori is not None:
+            o = np.asarray(ori, dtype=float).reshape(-1)
+            if o.shape == (4,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 1e-6:
+                self.target_axes = rot @ pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
+        if self.target_world is not None and self.fix_stamp is not None and stamp > self.fix_stamp:
+            dt = stamp - self.fix_stamp
+            predicted = self.target_world + self.target_velocity * dt
+            # first-order smoothing of the fix (noise at the TCP scale), and of its velocity
+            p_world = predicted + min(1.0, dt / est.position_filter_s) * (p_world - predicted)
+            raw = (p_world - self.target_world) / dt
+            alpha = min(1.0, dt / est.velocity_filter_s)
+            self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
+        self.target_world = p_world
+        self.fix_stamp = stamp
+        self.fix_time = inp.time
+        return None
+
+    def _fix_age(self, now: float) -> float:
+        return float("inf") if self.fix_stamp is None else now - self.fix_stamp
+
+    def _target_now(self, now: float) -> np.ndarray:
+        return self.target_world + self.target_velocity * max(0.0, self._fix_age(now))
+
+    def _limit_output(self, rates: np.ndarray, now: float, captured: bool) -> np.ndarray:
+        dt = self.cfg.control_period_s
+        if self.last_time is not None and now > self.last_time:
+            dt = min(now - self.last_time, 2 * self.cfg.control_period_s)
+        step = np.asarray(self.cfg.max_joint_acceleration_rad_s2) * dt
+        change = rates - self.prev_rates
+        worst = float(np.max(np.abs(change) / step))
+        # scale the change as a whole: the joint-space direction (and so the path) is kept
+        out = self.prev_rates + (change / worst if worst > 1.0 else change)
+        lim = self._speed_limit(captured)
+        worst = float(np.max(np.abs(out) / lim))
+        if worst > 1.0:
+            out = out / worst
+        return out
+
+    def _output(self, rates, now, captured, **info) -> ControlOutput:
+        rates = np.where(np.isfinite(rates), rates, 0.0)
+        out = self._limit_output(np.asarray(rates, dtype=float), now, captured)
+        self.prev_rates = out
+        self.last_time = now
+        return ControlOutput(out.copy(), bool(self.tool_close), self.phase.value, self.reason, info)
+
+    # ------------------------------------------------------------------ planning
+    def target_check(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[Optional[str], float]:
+        """(abort reason or None, reach margin m) for a target at ``target_world``."""
+        ab = self.cfg.abort
+        rel = target_world - np.asarray(inp.base_position, float)
+        if np.linalg.norm(rel) < ab.base_clearance_m:
+            return (f"target at the base: its centre is {np.linalg.norm(rel):.3f} m from the base "
+                    f"centroid (< {ab.base_clearance_m} m)"), -1.0
+        distance = float(np.linalg.norm(target_world - self.com_world))
+        margin = self.reach.margin(distance)
+        if margin < -ab.beyond_reach_m:
+            return (f"target beyond any reach: {distance:.3f} m from the system CoM, reach bound "
+                    f"[{self.reach.r_min:.3f}, {self.reach.r_max:.3f}] m ({-margin:.3f} m outside)"), margin
+        return None, margin
+
+    def _shoulder(self, q: np.ndarray) -> np.ndarray:
+        return dyn.frame_pose(self.model, self.data, q, "link2").translation.copy()
+
+    def _direction(self, spec, target_world, q) -> Tuple[np.ndarray, str]:
+        """Approach direction (unit, world) for a config entry: "radial" is the line of sight
+        from the shoulder; a face normal is tilted towards that line by up to
+        ``approach.max_tilt_rad`` (the cage still fits over the cube, and the arm moves less)."""
+        radial = target_world - self._shoulder(q)
+        radial /= np.linalg.norm(radial)
+        if isinstance(spec, str):
+            return radial, "radial"
+        n = self.target_axes @ np.asarray(spec, dtype=float)   # a face normal of the cube
+        label = "[" + ", ".join(f"{v:g}" for v in spec) + "]"
+        angle = float(np.arccos(np.clip(np.dot(n, radial), -1.0, 1.0)))
+        tilt = min(self.cfg.approach.max_tilt_rad, angle)
+        if tilt < 1e-6 or angle > np.pi / 2:
+            return n, label
+        axis = np.cross(n, radial)
+        axis /= np.linalg.norm(axis)
+        return pin.exp3(axis * tilt) @ n, f"{label} tilted {np.degrees(tilt):.0f}°"
+
+    def _ik(self, seed, goal, axis, iterations=None, rotation=None, base=None):
+        """IK with the base held at ``base`` = (position, quaternion) (default identity: goal in
+        base_link)."""
+        ik = self.cfg.ik
+        if iterations is not None:
+            ik = type(ik)(**{**ik.__dict__, "iterations": iterations})
+        bp, bq = base if base is not None else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        return rmrc.solve_ik(self.model, self.data, seed, goal, axis, settings=ik,
+                             joint_limit=self.robot.joint_limit, target_rotation=rotation,
+                             base_position=bp, base_quaternion=bq)
+
+    # points of the tool (tcp frame, m) that must stay clear of the cube on the way: TCP, the
+    # cage's mouth (centre, corners, edge midpoints), its middle and rear corners; plus the wrist
+    # frame origins (link4..link6)
+    _CAGE_POINTS = np.array(
+        [[0.0, 0.0, 0.0], [0.064, 0.0, 0.0]]
+        + [[x, y, z] for x in (0.064, -0.007, -0.078) for y in (-0.078, 0.078) for z in (-0.078, 0.078)]
+        + [[0.064, y, z] for y, z in ((0.0, 0.078), (0.0, -0.078), (0.078, 0.0), (-0.078, 0.0))])
+
+    def clearance(self, q, target_world) -> float:
+        """Least distance (m) from the target cube (centre ``target_world``, faces along the
+        world axes, half edge from robot.yaml) to the cage points and the wrist origins at
+        configuration ``q`` (13,); negative inside the cube."""
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        tcp = self.data.oMf[dyn.frame_id(self.model, "tcp")]
+        pts = (tcp.rotation @ self._CAGE_POINTS.T).T + tcp.translation
+        others = [self.data.oMf[dyn.frame_id(self.model, f)].translation for f in ("link4", "link5", "link6")]
+        rel = np.abs((np.vstack([pts] + others) - target_world) @ self.target_axes) - self.robot.cubesat_edge / 2
+        outside = np.linalg.norm(np.maximum(rel, 0.0), axis=1)
+        inside = np.minimum(rel.max(axis=1), 0.0)
+        return float(np.min(outside + inside))
+
+    def simulate_path(self, q0, waypoints, speed_limit, target_world=None, dt: Optional[float] = None,
+                      payload: bool = False, speed_fraction: Optional[float] = None):
+        """Free-floating prediction of a joint-space path: straight lines through ``waypoints``
+        (rad) at ``approach.speed_fraction`` of ``speed_limit`` (uniform scaling, as the command),
+        the base integrated from the zero-momentum base twist −H_b⁻¹H_bm θ̇ (Pinocchio
+        ``integrate`` on the free-flyer). Returns (final q (13,), max base rotation angle from
+        the world axes (rad), least clearance to ``target_world`` (m), duration (s)).
+        ``payload``: with the CubeSat held at the TCP (:func:`payload_model`)."""
+        dt = dt or self.cfg.approach.predict_step_s
+        frac = self.cfg.approach.speed_fraction if speed_fraction is None else speed_fraction
+        caps = frac * np.asarray(speed_limit, dtype=float)
+        model, data = (self.payload_model, self.payload_data) if payload else (self.model, self.data)
+        q = np.asarray(q0, dtype=float).copy()
+        rot_max = float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix())))
+        clear = self.clearance(q, target_world) if target_world is not None else float("inf")
+        duration = 0.0
+        for wp in waypoints:
+            for _ in range(400):
+                diff = np.asarray(wp) - q[7:]
+                t_left = float(np.max(np.abs(diff) / caps))
+                if t_left < 1e-4:
+                    break
+                step = min(dt, t_left)
+                rates = diff / t_left
+                v = np.concatenate([rmrc.base_rate_map(model, data, q) @ rates, rates])
+                q = pin.integrate(model, q, v * step)
+                duration += step
+                rot_max = max(rot_max, float(np.linalg.norm(
+                    pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
+                if target_world is not None:
+                    clear = min(clear, self.clearance(q, target_world))
+        return q, rot_max, clear, duration
+
+    @staticmethod
+    def _path_options(start, goal) -> List[Tuple[str, List[np.ndarray]]]:
+        """Joint-space paths start → goal: straight, wrist first, arm first, elbow first."""
+        wrist_first = np.concatenate([start[:3], goal[3:]])
+        arm_first = np.concatenate([goal[:3], start[3:]])
+        elbow_first = start.copy()
+        elbow_first[2] = goal[2]
+        return [("line", [goal]), ("wrist first", [wrist_first, goal]),
+                ("arm first", [arm_first, goal]), ("elbow first", [elbow_first, goal])]
+
+    def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
+        """Choose the approach direction and path (see module doc). For each direction and IK seed:
+        the pre-capture pose (TCP ``standoff_m`` before the target on the approach line, cage
+        square to the cube's faces) and the capture pose; each joint path option is predicted
+        free-floating (:meth:`simulate_path`) and its end re-solved for the predicted base pose;
+        paths that bring the tool within ``clearance_m`` of the target centre are rejected; the
+        score is the duration + ``rotation_cost`` × the predicted max base rotation."""
+        q0 = self._q(inp)
+        ap = self.cfg.approach
+        joints = np.asarray(inp.joint_position, float)
+        limit = self._speed_limit(inp.captured)
+        base_p, base_q = q0[:3], q0[3:7]
+        seeds = [joints] + [np.asarray(sd) for sd in ap.ik_seeds]
+        # and the same seeds turned (j1) to face the target, or to face away from it
+        rel_b = pin.Quaternion(base_q).toRotationMatrix().T @ (target_world - base_p)
+        azimuth = float(np.arctan2(rel_b[1], rel_b[0] - self.robot.dh[0].a_prev))
+        for sd in list(ap.ik_seeds):
+            for j1 in (azimuth, azimuth - np.sign(azimuth or 1.0) * np.pi):
+                turned = np.asarray(sd, dtype=float).copy()
+                turned[0] = j1
+                if j1 != azimuth:
+                    turned[1:3] = -turned[1:3]     # mirrored shoulder and elbow
+                seeds.append(turned)
+        rng = np.random.default_rng(ap.random_seeds)      # deterministic multi-start
+        lim = self.robot.joint_limit - self.cfg.ik.limit_margin_rad
+        seeds += list(rng.uniform(-lim, lim, size=(ap.random_seeds, N_JOINTS)))
+        weights = np.array([3.0, 3.0, 2.0, 1.0, 0.3, 0.3])  # heavy proximal joints move the base most
+        candidates = []
+        rejected: Dict[str, int] = {}
+        self.plan_rejections = rejected
+
+        def reject(why):
+            rejected[why] = rejected.get(why, 0) + 1
+        for spec in ap.directions:
+            a_w, label = self._direction(spec, target_world, q0)
+            pre_w = target_world - ap.standoff_m * a_w
+            found: List[np.ndarray] = []
+            mine = []
+            for seed in seeds:
+                pre, e_pre, ang_pre = self._ik(seed, pre_w, a_w, base=(base_p, base_q))
+                if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
+                    reject("pre-capture IK")
+                    continue
+                # square the cage to the cube's faces, with the least roll from this solution
+                tool_y = dyn.frame_pose(self.model, self.data, dyn.configuration(base_p, base_q, pre),
+                                        "tcp").rotation[:, 1]
+                r_w = rmrc.face_aligned_rotation(a_w, tool_y, self.target_axes)
+                pre, e_pre, ang_pre = self._ik(pre, pre_w, None, rotation=r_w, base=(base_p, base_q))
+                if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
+                    reject("pre-capture IK (square to the faces)")
+                    continue
+                if any(np.max(np.abs(pre - f)) < 0.05 for f in found):
+                    continue
+                found.append(pre)
+                cap, e_cap, ang_cap = self._ik(pre, target_world, None, rotation=r_w, base=(base_p, base_q))
+                if e_cap > ap.max_plan_error_m or ang_cap > 0.02:
+                    reject("capture IK")
+                    continue
+                jac = rmrc.task_rows(dyn.generalized_jacobian(
+                    self.model, self.data, dyn.configuration(base_p, base_q, cap)), a_w, "full")
+                if rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) > \
+                        self.cfg.rmrc.condition_stop - ap.min_condition_margin:
+                    reject("capture pose ill-conditioned")
+                    continue
+                mine.append((a_w, r_w, label, pre, cap, pre_w))
+            # the solutions nearest to the current joints go on to the path prediction
+            mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
+            candidates += mine[:ap.candidates_per_direction]
+        best: Optional[Plan] = None
+        for a_w, r_w, label, pre, cap, pre_w in candidates:
+            for name, _ in self._path_options(joints, pre):
+                goal = pre
+                for _ in range(ap.predict_iterations):
+                    path = dict(self._path_options(joints, goal))[name]
+                    qf, _, _, _ = self.simulate_path(q0, path, limit)
+                    # where the base will be at the end: re-solve the pre-capture pose there
+                    sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
+                                             iterations=30)
+                    if err > ap.max_plan_error_m or ang > 0.02:
+                        break
+                    goal = sol
+                path = dict(self._path_options(joints, goal))[name]
+                qf, rot_max, clear, duration = self.simulate_path(q0, path, limit, target_world)
+                if clear < ap.clearance_m:
+                    reject("path clips the cube")
+                    continue
+                score = duration + ap.rotation_cost * rot_max
+                if best is None or score < best.score:
+                    best = Plan(a_w, r_w, f"{label} ({name})", goal, cap, rot_max, score,
+                                clearance=clear, duration=duration,
+                                via=[np.asarray(w) for w in path[:-1]])
+        return best
+
+    def predicted_rotation(self, start, goal) -> float:
+        """Predicted max base rotation (rad) along the straight joint line start → goal from rest
+        at the identity attitude."""
+        _, rot, _, _ = self.simulate_path(dyn.configuration(joints=start), [np.asarray(goal)],
+                                          self.robot.velocity_limit)
+        return rot
+
+    # ------------------------------------------------------------------ the cycle
+    def step(self, inp: ControlInput) -> ControlOutput:
+        now = float(inp.time)
+        if self.phase_since is None:
+            self.phase_since = now
+            self.best_time = now
+        try:
+            q = self._q(inp)
+            qd = dyn.joint_vector("joint_velocity", inp.joint_velocity)
+        except dyn.ModelError as exc:
+            return self._output(np.zeros(N_JOINTS), now, inp.captured, input_error=str(exc))
+        rot = pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix()
+        if self.com_world is None:
+            # zero momentum: the CoM stays where it was at the first cycle
+            self.com_world = dyn.center_of_mass(self.model, self.data, q)
+        problem = self._update_estimate(inp, rot)
+        handler = {Phase.SCAN: self._scan, Phase.APPROACH: self._approach, Phase.SERVO: self._servo,
+                   Phase.CAPTURE: self._servo, Phase.RETRACT: self._retract}.get(self.phase)
+        if handler is None:  # DONE / ABORT: stop (smoothly, through the limiter)
+            return self._output(np.zeros(N_JOINTS), now, inp.captured)
+        rates, info = handler(inp, q, qd, rot, problem)
+        info["estimate_problem"] = problem
+        return self._output(rates, now, inp.captured, **info)
+
+    # SCAN ---------------------------------------------------------------
+    def _scan(self, inp, q, qd, rot, problem):
+        now = inp.time
+        sc = self.cfg.scan
+        if problem is None and self._fix_age(now) <= self.cfg.estimate.stale_after_s:
+            target = self._target_now(now)
+            reason, margin = self.target_check(target, inp)
+            if reason is not None:
+                self._enter(Phase.ABORT, now, reason)
+                return np.zeros(N_JOINTS), {}
+            plan = self.make_plan(target, inp)
+            if plan is None:
+                why = ", ".join(f"{k}: {v}" for k, v in self.plan_rejections.items())
+                self._enter(Phase.ABORT, now, f"no feasible approach for any direction ({why})")
+                return np.zeros(N_JOINTS), {}
+            self.plan, self.plan_target = plan, target.copy()
+            note = "" if margin >= self.cfg.abort.reach_margin_m else \
+                f"; target {-margin:.3f} m outside the reach bound: going to the bound"
+            self._enter(Phase.APPROACH, now, f"target found; approach along {plan.label}, predicted base "
+                                             f"rotation {plan.predicted_rotation:.3f} rad{note}")
+            return self._approach(inp, q, qd, rot, None)
+        if now - self.phase_since > sc.timeout_s:
+            self._enter(Phase.ABORT, now, f"scan timeout: no target found in {sc.timeout_s:g} s")
+            return np.zeros(N_JOINTS), {}
+        if self.target_world is not None:
+            # lost close to the target: back off from the last fix before sweeping the wrist
+            tcp, _ = rmrc.tcp_pose(self.model, self.data, q)
+            away = tcp - self.target_world
+            dist = float(np.linalg.norm(away))
+            if dist < sc.keep_out_m:
+                v = sc.retreat_speed_m_s * away / max(dist, 1e-9)
+                res = rmrc.resolve_rates(self.model, self.data, q, v, None, settings=self.cfg.rmrc,
+                                         speed_limit=self._speed_limit(inp.captured),
+                                         joint_limit=self.robot.joint_limit, mode="position")
+                self.reason = f"track lost near the target: backing off ({dist:.2f} m)"
+                return res.rates, {"rmrc_status": res.status}
+        joints = np.asarray(inp.joint_position, float)
+        idx = list(sc.joints)
+        goal = np.asarray(sc.waypoints[self.scan_index % len(sc.waypoints)])
+        if np.max(np.abs(joints[idx] - goal)) < sc.waypoint_tolerance_rad:
+            self.scan_index += 1
+            goal = np.asarray(sc.waypoints[self.scan_index % len(sc.waypoints)])
+        full_goal = joints.copy()
+        full_goal[idx] = goal
+        rates = rmrc.joint_space_rates(joints, full_goal, self._speed_limit(inp.captured),
+                                       sc.speed_fraction, sc.gain, self.robot.joint_limit,
+                                       self.cfg.rmrc.limit_stop_margin_rad)
+        if self.reason.startswith("track lost near"):
+            self.reason = "track lost: scanning"
+        return rates, {"scan_waypoint": self.scan_index % len(sc.waypoints)}
+
+    def _hold_or_scan(self, inp, problem) -> Tuple[np.ndarray, dict]:
+        """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump)."""
+        now = inp.time
+        lost_after = self.cfg.estimate.lost_after_s
+        if self.phase == Phase.APPROACH:
+            lost_after += self.cfg.approach.blind_s + self.plan.duration
+        if self._fix_age(now) > lost_after:
+            self.tool_close = False
+            self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
+            self.scan_index = 0
+        else:
+            self.reason = f"holding: {problem or 'no fresh estimate'}"
+        return np.zeros(N_JOINTS), {}
+
+    # APPROACH -----------------------------------------------------------
+    def _approach(self, inp, q, qd, rot, problem):
+        now = inp.time
+        ap = self.cfg.approach
+        # the fix is kept in world: a still target stays where it was while the camera looks
+        # away during the transit (up to approach.blind_s)
+        if self._fix_age(now) > self.cfg.estimate.stale_after_s + ap.blind_s + self.plan.duration:
+            return self._hold_or_scan(inp, problem)
+        if now - self.phase_since > ap.timeout_s:
+            self._enter(Phase.ABORT, now, f"approach timeout ({ap.timeout_s:g} s)")
+            return np.zeros(N_JOINTS), {}
+        target = self._target_now(now)
+        reason, _ = self.target_check(target, inp)
+        if reason is not None:
+            self._enter(Phase.ABORT, now, reason)
+            return np.zeros(N_JOINTS), {}
+        if self.plan_target is not None and \
+                np.linalg.norm(target - self.plan_target) > ap.replan_shift_m:
+            plan = self.make_plan(target, inp)       # the target moved: plan again
+            if plan is None:
+                self._enter(Phase.ABORT, now, "no feasible approach after the target moved")
+                return np.zeros(N_JOINTS), {}
+            self.plan, self.plan_target = plan, target.copy()
+        a = self.plan.direction
+        pre_w = target - ap.standoff_m * a
+        tcp, trot = rmrc.tcp_pose(self.model, self.data, q)
+        err = float(np.linalg.norm(pre_w - tcp))
+        ang = rmrc.rotation_error(trot, self.plan.rotation)
+        info = {"pre_capture_error_m": err, "axis_error_rad": ang}
+        joints = np.asarray(inp.joint_position, float)
+        limit = self._speed_limit(inp.captured)
+        while self.plan.via and np.max(np.abs(joints - self.plan.via[0])) < ap.via_tolerance_rad:
+            self.plan.via.pop(0)
+        at_goal = not self.plan.via and np.max(np.abs(joints - self.plan.pre_joints)) < ap.via_tolerance_rad
+        if (err < ap.arrive_position_m and ang < ap.arrive_axis_rad) or at_goal:
+            self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
+            self.d_ref = ap.standoff_m
+            self.pid.reset()
+            return self._servo(inp, q, qd, rot, problem)
+        goal = self.plan.via[0] if self.plan.via else self.plan.pre_joints
+        rates = rmrc.joint_space_rates(joints, goal, limit, ap.speed_fraction, ap.gain,
+                                       self.robot.joint_limit, self.cfg.rmrc.limit_stop_margin_rad,
+                                       min_speed_fraction=ap.cruise_fraction)
+        info["via_left"] = len(self.plan.via)
+        return rates, info
+
+    # SERVO / CAPTURE ----------------------------------------------------
+    def _servo(self, inp, q, qd, rot, problem):
+        now = inp.time
+        sv, cp, ap = self.cfg.servo, self.cfg.capture, self.cfg.approach
+        dt = self.cfg.control_period_s if self.last_time is None else \
+            float(np.clip(now - self.last_time, 1e-4, 2 * self.cfg.control_period_s))
+        age = self._fix_age(now)
+        tcp, trot = rmrc.tcp_pose(self.model, self.data, q)
+        a = self.plan.direction
+        close_in = self.target_world is not None and \
+            float(np.dot(self._target_now(now) - tcp, a)) < sv.clear_depth_m
+        blind_ok = close_in and age <= self.cfg.estimate.stale_after_s + sv.blind_advance_s
+        if inp.captured:
+            self._enter(Phase.RETRACT, now, "captured: retracting with the payload (ω40)")
+            self.tool_close = True
+            return self._retract(inp, q, qd, rot, problem)
+        if age > self.cfg.estimate.stale_after_s and not blind_ok:
+            self.tool_close = False
+            if self.phase == Phase.CAPTURE:
+                self._enter(Phase.SERVO, now, "track lost while closing: tool opened")
+            return self._hold_or_scan(inp, problem)
+        if now - self.phase_since > sv.timeout_s and self.phase == Phase.SERVO:
+            self._enter(Phase.ABORT, now, f"servo timeout ({sv.timeout_s:g} s)")
+            return np.zeros(N_JOINTS), {}
+        target = self._target_now(now)
+        reason, margin = self.target_check(target, inp)
+        if reason is not None:
+            self._enter(Phase.ABORT, now, reason.replace("target beyond any reach", "target pushed out of reach"))
+            return np.zeros(N_JOINTS), {}
+        outside = margin < self.cfg.abort.reach_margin_m
+        aim = target
+        if outside:  # end at the bound, as close to the target as the free-floating arm can get
+            aim = self.reach.closest_reachable(target, self.com_world)
+            aim = self.com_world + (aim - self.com_world) * (1 - self.cfg.abort.reach_margin_m /
+                                                             max(np.linalg.norm(aim - self.com_world), 1e-9))
+        to_target = aim - tcp
+        depth = float(np.dot(to_target, a))
+        lateral = float(np.linalg.norm(to_target - depth * a))
+        ang = rmrc.rotation_error(trot, self.plan.rotation)
+
+        # depth reference: align laterally first, then advance along the tool axis
+        if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad:
+            self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
+        elif lateral > sv.retreat_lateral_m and depth < sv.clear_depth_m:
+            self.d_ref = min(ap.standoff_m, self.d_ref + sv.retreat_speed_m_s * dt)
+
+        goal = aim - self.d_ref * a
+        axes = approach_axes(a)
+        e = axes @ (goal - tcp)                     # lateral, vertical, depth (m)
+        gains = [sv.lateral, sv.vertical, sv.depth]
+        kp = np.array([g.kp for g in gains])
+        ki = np.array([g.ki for g in gains])
+        kd = np.array([g.kd for g in gains])
+        self.pid.integral = np.clip(self.pid.integral + e * dt, -sv.integral_limit_m, sv.integral_limit_m)
+        if self.pid.previous is not None:
+            raw = (e - self.pid.previous) / dt
+            alpha = min(1.0, dt / sv.derivative_filter_s)
+            self.pid.derivative = (1 - alpha) * self.pid.derivative + alpha * raw
+        self.pid.previous = e
+        v_axes = kp * e + ki * self.pid.integral + kd * self.pid.derivative
+        v = axes.T @ v_axes + self.target_velocity   # feed-forward of a drifting target
+        speed = float(np.linalg.norm(v))
+        if speed > sv.max_speed_m_s:
+            v *= sv.max_speed_m_s / speed
+        w = rmrc.rotation_rate(trot, self.plan.rotation, sv.axis_gain, sv.max_axis_rate_rad_s)
+        res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
+                                 speed_limit=self._speed_limit(inp.captured),
+                                 joint_limit=self.robot.joint_limit, mode="full")
+        gjm = dyn.generalized_jacobian(self.model, self.data, q, "tcp")
+        rel_vel = gjm[:3] @ qd - self.target_velocity
+        distance = float(np.linalg.norm(aim - tcp))
+        info = {"tcp_error_m": distance, "lateral_m": lateral, "depth_m": depth, "axis_error_rad": ang,
+                "d_ref_m": self.d_ref, "condition": res.condition, "rmrc_status": res.status,
+                "relative_speed_m_s": float(np.linalg.norm(rel_vel))}
+
+        # progress / stall (out of reach, limits)
+        if distance < self.best_error - sv.stall_progress_m:
+            self.best_error, self.best_time = distance, now
+        elif now - self.best_time > sv.stall_s and self.phase == Phase.SERVO \
+                and (outside or distance > 2 * cp.position_tolerance_m):
+            true_gap = float(np.linalg.norm(target - tcp))
+            if outside:
+                bound_gap = float(np.linalg.norm(self.com_world - target)) - self.reach.r_max
+                self._enter(Phase.ABORT, now, (
+                    f"target outside the reach bound by {bound_gap:.3f} m: TCP stopped {true_gap:.3f} m "
+                    f"from the target, {distance:.3f} m from the bound"))
+            elif res.frozen:
+                self._enter(Phase.ABORT, now, f"joint limit: j{res.frozen[0] + 1} at its margin, "
+                                               f"TCP {true_gap:.3f} m from the target")
+            else:
+                self._enter(Phase.ABORT, now, f"no progress for {sv.stall_s:g} s ({res.status}), TCP "
+                                               f"{true_gap:.3f} m from the target")
+            return np.zeros(N_JOINTS), info
+
+        if self.phase == Phase.SERVO:
+            ready = (not outside and self.d_ref == 0.0 and distance < cp.position_tolerance_m
+                     and info["relative_speed_m_s"] < cp.velocity_tolerance_m_s)
+            if ready:
+                if self.dwell_since is None:
+                    self.dwell_since = now
+                if now - self.dwell_since >= cp.dwell_s:
+                    self.attempts += 1
+                    self.tool_close = True
+                    self.close_time = now
+                    self._enter(Phase.CAPTURE, now, f"closing the tool (attempt {self.attempts}), "
+                                                    f"TCP error {distance * 100:.1f} cm")
+            else:
+                self.dwell_since = None
+                self.reason = "advancing" if self.d_ref < ap.standoff_m else "aligning laterally"
+        elif self.phase == Phase.CAPTURE and now - self.close_time > cp.close_timeout_s:
+            self.tool_close = False
+            self.dwell_since = None
+            if self.attempts >= cp.max_attempts:
+                self._enter(Phase.ABORT, now, f"capture failed after {self.attempts} attempts")
+                return np.zeros(N_JOINTS), info
+            self._enter(Phase.SERVO, now, f"no capture after closing: tool opened, retry {self.attempts}")
+        return res.rates, info
+
+    # RETRACT ------------------------------------------------------------
+    def _retract(self, inp, q, qd, rot, problem):
+        now = inp.time
+        rt = self.cfg.retract
+        self.tool_close = True
+        if not inp.captured:
+            self._enter(Phase.ABORT, now, "payload lost during the retraction")
+            return np.zeros(N_JOINTS), {}
+        joints = np.asarray(inp.joint_position, float)
+        if self.retract_goal is None:
+            # the stowed fold, with the kept joints (j1) where they are: no needless slew with the payload
+            self.retract_goal = self.retract_pose.copy()
+            keep = list(rt.keep_joints)
+            self.retract_goal[keep] = joints[keep]
+        err = float(np.max(np.abs(joints - self.retract_goal)))
+        if err < rt.tolerance_rad:
+            self._enter(Phase.DONE, now, "stowed with the payload")
+            return np.zeros(N_JOINTS), {}
+        if now - self.phase_since > rt.timeout_s:
+            self._enter(Phase.ABORT, now, f"retract timeout ({rt.timeout_s:g} s)")
+            return np.zeros(N_JOINTS), {}
+        if self.retract_via is None:
+            self.retract_via = self.plan_retract(q)
+        while self.retract_via and np.max(np.abs(joints - self.retract_via[0])) < self.cfg.approach.via_tolerance_rad:
+            self.retract_via.pop(0)
+        goal = self.retract_via[0] if self.retract_via else self.retract_goal
+        rates = rmrc.joint_space_rates(joints, goal, self.robot.velocity_limit_payload,
+                                       rt.speed_fraction, rt.gain, self.robot.joint_limit,
+                                       self.cfg.rmrc.limit_stop_margin_rad,
+                                       min_speed_fraction=self.cfg.approach.cruise_fraction * rt.speed_fraction)
+        return rates, {"retract_error_rad": err, "via_left": len(self.retract_via)}
+
+    def plan_retract(self, q) -> List[np.ndarray]:
+        """Joint waypoints (rad) before the retract pose: the path option (straight, wrist first,
+        arm first, elbow first) whose free-floating prediction with the payload turns the base
+        least (score: duration + ``approach.rotation_cost`` × predicted max rotation)."""
+        rt = self.cfg.retract
+        best, best_score = [], float("inf")
+        for name, path in self._path_options(np.asarray(q[7:]), self.retract_goal):
+            _, rot_max, _, duration = self.simulate_path(q, path, self.robot.velocity_limit_payload,
+                                                         payload=True, speed_fraction=rt.speed_fraction)
+            score = duration + self.cfg.approach.rotation_cost * rot_max
+            if score < best_score:
+                best, best_score = [np.asarray(w) for w in path[:-1]], score
+                self.retract_prediction = (name, rot_max, duration)
+        return best
+
+
+def payload_model(model: pin.Model, mass: float, edge: float) -> pin.Model:
+    """A copy of ``model`` with the CubeSat (uniform cube of ``mass`` kg, ``edge`` m) held with
+    its centre at the TCP, added to the last joint's body."""
+    out = model.copy()
+    tcp = model.frames[dyn.frame_id(model, "tcp")]
+    cube = pin.Inertia(mass, tcp.placement.translation.copy(), np.eye(3) * mass * edge ** 2 / 6.0)
+    out.inertias[tcp.parentJoint] = out.inertias[tcp.parentJoint] + cube
+    return out

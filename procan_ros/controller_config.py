@@ -1,0 +1,365 @@
+"""Load and validate ``config/controller.yaml``: gains, tolerances, thresholds and phase timeouts of
+the capture controller (:mod:`procan_ros.rmrc`, :mod:`procan_ros.capture_phases`).
+
+The file has a ``common`` section with every key and ``presets`` that override some of them
+(``default``: ours; ``study``: the reference study's PID gains). :func:`load_controller_config`
+merges ``common`` with the chosen preset (unknown keys are errors) and checks every value; an
+error names the file and the dotted key. Units are SI (m, s, rad, m/s, rad/s) and stated by the
+key's suffix.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+import yaml
+
+from procan_ros.resources import config_path
+from procan_ros.robot_config import N_JOINTS, ConfigError
+from procan_ros.scenario import deep_merge
+
+
+@dataclass(frozen=True)
+class RmrcSettings:
+    joint_weights: Tuple[float, ...]
+    base_rotation_weight: float
+    damping_max: float
+    sigma_threshold: float
+    condition_length_m: float
+    condition_slowdown: float
+    condition_stop: float
+    condition_probe_s: float
+    limit_stop_margin_rad: float
+    limit_slow_zone_rad: float
+    speed_fraction: float
+
+
+@dataclass(frozen=True)
+class IkSettings:
+    iterations: int
+    damping: float
+    max_step_rad: float
+    position_tolerance_m: float
+    axis_tolerance_rad: float
+    axis_weight_m: float
+    limit_margin_rad: float
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """v (m/s) = kp·e + ki·∫e dt + kd·ė with e in m: kp 1/s, ki 1/s², kd dimensionless."""
+
+    kp: float
+    ki: float
+    kd: float
+
+
+@dataclass(frozen=True)
+class EstimateSettings:
+    stale_after_s: float
+    lost_after_s: float
+    max_position_std_m: float
+    position_filter_s: float
+    velocity_filter_s: float
+
+
+@dataclass(frozen=True)
+class ScanSettings:
+    joints: Tuple[int, ...]                          # 0-based indices of the swept joints
+    waypoints: Tuple[Tuple[float, ...], ...]         # angles (rad) of those joints
+    speed_fraction: float
+    gain: float
+    waypoint_tolerance_rad: float
+    timeout_s: float
+    keep_out_m: float
+    retreat_speed_m_s: float
+
+
+@dataclass(frozen=True)
+class ApproachSettings:
+    directions: Tuple[object, ...]        # "radial" or unit 3-vectors in world
+    max_tilt_rad: float
+    standoff_m: float
+    gain: float
+    speed_fraction: float
+    arrive_position_m: float
+    arrive_axis_rad: float
+    timeout_s: float
+    ik_seeds: Tuple[Tuple[float, ...], ...]
+    random_seeds: int
+    candidates_per_direction: int
+    max_plan_error_m: float
+    min_condition_margin: float
+    blind_s: float
+    cruise_fraction: float
+    replan_shift_m: float
+    predict_step_s: float
+    predict_iterations: int
+    clearance_m: float
+    via_tolerance_rad: float
+    rotation_cost: float
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    lateral: PidGains
+    vertical: PidGains
+    depth: PidGains
+    integral_limit_m: float
+    derivative_filter_s: float
+    max_speed_m_s: float
+    axis_gain: float
+    max_axis_rate_rad_s: float
+    lateral_gate_m: float
+    axis_gate_rad: float
+    retreat_lateral_m: float
+    clear_depth_m: float
+    advance_speed_m_s: float
+    retreat_speed_m_s: float
+    blind_advance_s: float
+    stall_s: float
+    stall_progress_m: float
+    timeout_s: float
+
+
+@dataclass(frozen=True)
+class CaptureSettings:
+    position_tolerance_m: float
+    velocity_tolerance_m_s: float
+    dwell_s: float
+    close_timeout_s: float
+    max_attempts: int
+
+
+@dataclass(frozen=True)
+class RetractSettings:
+    pose: str
+    keep_joints: Tuple[int, ...]      # 0-based joints left where they are at the capture
+    speed_fraction: float
+    gain: float
+    tolerance_rad: float
+    timeout_s: float
+
+
+@dataclass(frozen=True)
+class AbortSettings:
+    base_clearance_m: float
+    beyond_reach_m: float
+    reach_margin_m: float
+
+
+@dataclass(frozen=True)
+class ReachSettings:
+    samples: int
+    refine: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    preset: str
+    control_period_s: float
+    max_joint_acceleration_rad_s2: Tuple[float, ...]
+    rmrc: RmrcSettings
+    ik: IkSettings
+    estimate: EstimateSettings
+    scan: ScanSettings
+    approach: ApproachSettings
+    servo: ServoSettings
+    capture: CaptureSettings
+    retract: RetractSettings
+    abort: AbortSettings
+    reach: ReachSettings
+
+
+# ----------------------------------------------------------------- value checks
+def _num(key: str, value, *, positive=False, nonneg=False, integer=False, upper=None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{key} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{key} must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise ConfigError(f"{key} must be > 0, got {value!r}")
+    if nonneg and v < 0:
+        raise ConfigError(f"{key} must be >= 0, got {value!r}")
+    if upper is not None and v > upper:
+        raise ConfigError(f"{key} must be <= {upper}, got {value!r}")
+    if integer:
+        if v != int(v):
+            raise ConfigError(f"{key} must be a whole number, got {value!r}")
+        return int(v)
+    return v
+
+
+def _vec(key: str, value, length: int, *, positive=False) -> Tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != length:
+        raise ConfigError(f"{key} must be a list of {length} numbers, got {value!r}")
+    return tuple(_num(f"{key}[{i}]", v, positive=positive) for i, v in enumerate(value))
+
+
+def _unit(key: str, value) -> Tuple[float, ...]:
+    v = np.asarray(_vec(key, value, 3))
+    n = np.linalg.norm(v)
+    if n < 1e-9:
+        raise ConfigError(f"{key} must be a non-zero direction, got {value!r}")
+    return tuple((v / n).tolist())
+
+
+def _section(raw: dict, name: str) -> dict:
+    sec = raw.get(name)
+    if not isinstance(sec, dict):
+        raise ConfigError(f"{name} must be a mapping")
+    return sec
+
+
+def _build(cls, raw: dict, prefix: str, special: Optional[Dict[str, object]] = None, **checks):
+    """Instantiate dataclass ``cls`` from mapping ``raw``: every field required, no extra keys;
+    ``special`` gives already-parsed values; ``checks[field]`` is a dict of :func:`_num` options."""
+    special = special or {}
+    names = [f.name for f in fields(cls)]
+    extra = set(raw) - set(names)
+    if extra:
+        raise ConfigError(f"unknown key {prefix}{sorted(extra)[0]!r} (known: {', '.join(names)})")
+    out = {}
+    for name in names:
+        if name in special:
+            out[name] = special[name]
+            continue
+        if name not in raw:
+            raise ConfigError(f"missing key {prefix}{name}")
+        out[name] = _num(f"{prefix}{name}", raw[name], **checks.get(name, {"positive": True}))
+    return cls(**out)
+
+
+def _pid(raw, key: str) -> PidGains:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{key} must be a mapping with kp, ki, kd")
+    return _build(PidGains, raw, f"{key}.", kp={"positive": True}, ki={"nonneg": True},
+                  kd={"nonneg": True})
+
+
+def parse_controller_config(raw: dict, preset: Optional[str] = None,
+                            where: str = "controller config") -> ControllerConfig:
+    """Validate an already-loaded mapping (see :func:`load_controller_config`)."""
+    try:
+        return _parse(raw, preset)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
+    if not isinstance(raw, dict):
+        raise ConfigError("expected a mapping at top level")
+    known = {"control_period_s", "default_preset", "common", "presets"}
+    extra = set(raw) - known
+    if extra:
+        raise ConfigError(f"unknown key {sorted(extra)[0]!r} (known: {', '.join(sorted(known))})")
+    presets = raw.get("presets") or {}
+    if not isinstance(presets, dict):
+        raise ConfigError("presets must be a mapping")
+    name = preset if preset is not None else raw.get("default_preset", "default")
+    if name not in presets:
+        raise ConfigError(f"preset {name!r} unknown; choose one of {sorted(presets)}")
+    merged = deep_merge(_section(raw, "common"), presets[name] or {}, "")
+    period = _num("control_period_s", raw.get("control_period_s"), positive=True)
+
+    r = _section(merged, "rmrc")
+    rmrc = _build(RmrcSettings, r, "rmrc.",
+                  {"joint_weights": _vec("rmrc.joint_weights", r.get("joint_weights"), N_JOINTS,
+                                         positive=True)},
+                  base_rotation_weight={"nonneg": True}, speed_fraction={"positive": True, "upper": 1.0})
+    if rmrc.condition_stop <= rmrc.condition_slowdown:
+        raise ConfigError("rmrc.condition_stop must be above rmrc.condition_slowdown")
+    ik = _build(IkSettings, _section(merged, "ik"), "ik.", iterations={"positive": True, "integer": True})
+    est = _build(EstimateSettings, _section(merged, "estimate"), "estimate.")
+    if est.lost_after_s < est.stale_after_s:
+        raise ConfigError("estimate.lost_after_s must be >= estimate.stale_after_s")
+
+    s = _section(merged, "scan")
+    names = s.get("joints")
+    joint_names = [f"j{i + 1}" for i in range(N_JOINTS)]
+    if not isinstance(names, list) or not names or any(n not in joint_names for n in names) \
+            or len(set(names)) != len(names):
+        raise ConfigError(f"scan.joints must be a list of distinct joint names of {joint_names}, got {names!r}")
+    wps = s.get("waypoints")
+    if not isinstance(wps, list) or not wps:
+        raise ConfigError("scan.waypoints must be a non-empty list of angle lists (one per scan joint)")
+    scan = _build(ScanSettings, s, "scan.",
+                  {"joints": tuple(joint_names.index(n) for n in names),
+                   "waypoints": tuple(_vec(f"scan.waypoints[{i}]", w, len(names)) for i, w in enumerate(wps))},
+                  speed_fraction={"positive": True, "upper": 1.0})
+
+    a = _section(merged, "approach")
+    dirs = a.get("directions")
+    if not isinstance(dirs, list) or not dirs:
+        raise ConfigError("approach.directions must be a non-empty list of 'radial' or [x, y, z]")
+    parsed_dirs = tuple("radial" if d == "radial" else _unit(f"approach.directions[{i}]", d)
+                        for i, d in enumerate(dirs))
+    seeds = a.get("ik_seeds")
+    if not isinstance(seeds, list):
+        raise ConfigError("approach.ik_seeds must be a list of joint vectors")
+    approach = _build(ApproachSettings, a, "approach.",
+                      {"directions": parsed_dirs,
+                       "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
+                                         for i, w in enumerate(seeds))},
+                      speed_fraction={"positive": True, "upper": 1.0},
+                      min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
+                      blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
+                      predict_iterations={"positive": True, "integer": True},
+                      random_seeds={"nonneg": True, "integer": True},
+                      candidates_per_direction={"positive": True, "integer": True})
+
+    v = _section(merged, "servo")
+    servo = _build(ServoSettings, v, "servo.",
+                   {k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
+                   blind_advance_s={"nonneg": True})
+    c = _build(CaptureSettings, _section(merged, "capture"), "capture.",
+               max_attempts={"positive": True, "integer": True})
+    rt = _section(merged, "retract")
+    if not isinstance(rt.get("pose"), str):
+        raise ConfigError(f"retract.pose must be a pose name of config/robot.yaml, got {rt.get('pose')!r}")
+    keep = rt.get("keep_joints")
+    if not isinstance(keep, list) or any(n not in joint_names for n in keep):
+        raise ConfigError(f"retract.keep_joints must be a list of joint names of {joint_names}, got {keep!r}")
+    retract = _build(RetractSettings, rt, "retract.",
+                     {"pose": rt["pose"], "keep_joints": tuple(joint_names.index(n) for n in keep)},
+                     speed_fraction={"positive": True, "upper": 1.0})
+    abort = _build(AbortSettings, _section(merged, "abort"), "abort.",
+                   reach_margin_m={"nonneg": True})
+    reach = _build(ReachSettings, _section(merged, "reach"), "reach.",
+                   samples={"positive": True, "integer": True}, refine={"positive": True, "integer": True},
+                   seed={"nonneg": True, "integer": True})
+    extra = set(merged) - {"max_joint_acceleration_rad_s2", "rmrc", "ik", "estimate", "scan",
+                           "approach", "servo", "capture", "retract", "abort", "reach"}
+    if extra:
+        raise ConfigError(f"unknown key common.{sorted(extra)[0]!r}")
+    return ControllerConfig(
+        preset=str(name), control_period_s=period,
+        max_joint_acceleration_rad_s2=_vec("max_joint_acceleration_rad_s2",
+                                           merged.get("max_joint_acceleration_rad_s2"), N_JOINTS,
+                                           positive=True),
+        rmrc=rmrc, ik=ik, estimate=est, scan=scan, approach=approach, servo=servo, capture=c,
+        retract=retract, abort=abort, reach=reach)
+
+
+def load_controller_config(path: Path | str | None = None, preset: Optional[str] = None) -> ControllerConfig:
+    """Parse ``config/controller.yaml`` (or ``path``) with ``preset`` (default: the file's
+    ``default_preset``). Raises :class:`ConfigError` naming the file and the key."""
+    path = Path(path) if path is not None else config_path("controller.yaml")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"controller config not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: malformed YAML: {exc}") from None
+    return parse_controller_config(raw, preset, str(path))
+
+
+def load_controller_yaml(path: Path | str | None = None) -> dict:
+    """The raw mapping of the controller YAML (for tests and tools that tweak a value)."""
+    path = Path(path) if path is not None else config_path("controller.yaml")
+    return yaml.safe_load(Path(path).read_text())

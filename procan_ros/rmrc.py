@@ -1,0 +1,377 @@
+"""Resolved-motion-rate control of the free-floating arm through the Generalized Jacobian (ROS-free).
+
+Law: θ̇ = J*⁺_W v_d, the weighted damped-least-squares inverse of the GJM's task rows
+(:func:`procan_ros.dynamics.generalized_jacobian`, zero momentum). Frames and units:
+
+* ``q`` (13,) is the Pinocchio free-flyer configuration (:func:`procan_ros.dynamics.configuration`):
+  base position (m) and quaternion (x y z w) in ``world`` (from ``/base/odom``), joints j1..j6 (rad);
+* task velocities are TCP velocities in ``world`` axes: linear (m/s) of the ``tcp`` origin and
+  angular (rad/s) — the inertial velocity the TCP must have, the base's reaction included;
+* joint rates are rad/s, j1..j6.
+
+Besides the plain law, :func:`resolve_rates` applies, in this order:
+
+1. task rows: position (3) + tool-axis alignment (2 rows: the angular velocity components
+   perpendicular to the tool axis, so the roll about the tool axis is left free) or position only
+   or the full twist (6);
+2. the redundancy goes to the base: the pseudo-inverse minimises θ̇ᵀ W θ̇ with
+   W = diag(joint_weights) + μ BᵀB, B the base angular velocity per joint rate (rows 3..5 of
+   −H_b⁻¹ H_bm, :func:`base_rate_map`), so among the rates that realise the task it picks those
+   that turn the base least; an optional secondary joint-rate vector is projected into the
+   task's null space;
+3. damped least squares: λ² = λ_max² (1 − (σ_min/ε)²) when σ_min < ε (Nakamura / Maciejewski),
+   bounded rates at and near a singularity;
+4. singularity slow-down (MoveIt Servo style): with κ the condition number of the task
+   Jacobian (angular rows scaled by ``condition_length_m``), the command is scaled by
+   1 − (κ − κ_slow)/(κ_stop − κ_slow) between the thresholds and stopped beyond κ_stop, but only
+   when it moves towards the singularity (κ grows along the command);
+5. joint limits: a joint within ``limit_stop_margin_rad`` of ±limit that the solution drives
+   outwards is frozen and the task re-solved without it (saturation in the null space); inside
+   ``limit_slow_zone_rad`` its outward rate is capped in proportion to the distance left;
+6. uniform scaling so that no |θ̇_j| exceeds ``speed_fraction`` · ω_j (ω, or ω40 with the
+   payload): the TCP keeps its direction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import numpy as np
+import pinocchio as pin
+
+from procan_ros import dynamics as dyn
+from procan_ros.controller_config import IkSettings, RmrcSettings
+from procan_ros.robot_config import N_JOINTS
+
+TASK_MODES = ("position", "position_axis", "full")
+
+
+@dataclass
+class RmrcResult:
+    """What :func:`resolve_rates` decided.
+
+    ``rates`` rad/s (j1..j6); ``tcp_twist`` the TCP twist J* θ̇ it produces (world axes, m/s and
+    rad/s); ``base_angular_velocity`` B θ̇ (rad/s, base_link axes); ``condition`` κ of the task
+    Jacobian; ``damping`` λ; ``scale`` the total factor applied to the unconstrained solution
+    (singularity × limits × speed); ``frozen`` joints stopped at a limit margin; ``status`` one
+    of ``ok``, ``slowdown`` (κ between thresholds), ``singular`` (κ beyond the stop threshold),
+    ``joint_limit`` (a joint frozen or capped), ``speed_limited`` (ω scaling active).
+    """
+
+    rates: np.ndarray
+    tcp_twist: np.ndarray
+    base_angular_velocity: np.ndarray
+    condition: float
+    damping: float
+    scale: float
+    frozen: Tuple[int, ...] = ()
+    status: str = "ok"
+    flags: Tuple[str, ...] = field(default_factory=tuple)
+
+
+# ----------------------------------------------------------------- model quantities
+def tcp_pose(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.ndarray]:
+    """(position m, rotation 3×3) of ``tcp`` in ``world``; the tool axis is the rotation's x column."""
+    pose = dyn.frame_pose(model, data, q, "tcp")
+    return pose.translation.copy(), pose.rotation.copy()
+
+
+def base_rate_map(model: pin.Model, data: pin.Data, q) -> np.ndarray:
+    """−H_b⁻¹ H_bm (6×6): base twist (base_link axes: v0 m/s, w0 rad/s) per joint rate, zero
+    momentum. Rows 3..5 (B) are the base angular velocity per joint rate."""
+    h_b, h_bm, _ = dyn.momentum_blocks(model, data, q)
+    return -np.linalg.solve(h_b, h_bm)
+
+
+def perpendicular_basis(axis) -> np.ndarray:
+    """2×3: two unit rows orthogonal to ``axis`` and to each other."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    b1 = np.cross(a, helper)
+    b1 /= np.linalg.norm(b1)
+    return np.vstack([b1, np.cross(a, b1)])
+
+
+def axis_alignment_rate(tool_axis, desired_axis, gain: float, max_rate: float) -> np.ndarray:
+    """Angular velocity (rad/s, world) turning ``tool_axis`` onto ``desired_axis``: gain · angle
+    about ``tool_axis × desired_axis``, at most ``max_rate``; no roll about the tool axis."""
+    a = np.asarray(tool_axis, dtype=float)
+    d = np.asarray(desired_axis, dtype=float)
+    a, d = a / np.linalg.norm(a), d / np.linalg.norm(d)
+    c = np.cross(a, d)
+    s = np.linalg.norm(c)
+    angle = float(np.arctan2(s, np.dot(a, d)))
+    if s < 1e-9:
+        if np.dot(a, d) > 0:
+            return np.zeros(3)
+        c, s = perpendicular_basis(a)[0], 1.0  # opposite: turn about any perpendicular axis
+    rate = min(gain * angle, max_rate)
+    return c / s * rate
+
+
+def axis_angle_error(tool_axis, desired_axis) -> float:
+    """Angle (rad) between two directions."""
+    a = np.asarray(tool_axis, dtype=float)
+    d = np.asarray(desired_axis, dtype=float)
+    return float(np.arctan2(np.linalg.norm(np.cross(a, d)), np.dot(a, d)))
+
+
+def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
+    """Tool rotation (world, columns x y z) with x along ``direction`` and y the face axis of the
+    target (columns of ``face_axes``, world) perpendicular to it that is nearest ``tool_y``: the
+    square cage then sits square to a cube approached along a face normal, with the least roll."""
+    x = np.asarray(direction, dtype=float)
+    x = x / np.linalg.norm(x)
+    best, best_dot = None, -np.inf
+    for k in range(3):
+        for sign in (1.0, -1.0):
+            c = sign * np.asarray(face_axes, dtype=float)[:, k]
+            c = c - np.dot(c, x) * x
+            n = np.linalg.norm(c)
+            if n < 0.5:
+                continue
+            c = c / n
+            d = float(np.dot(c, tool_y))
+            if d > best_dot:
+                best, best_dot = c, d
+    if best is None:
+        best = perpendicular_basis(x)[0]
+    return np.column_stack([x, best, np.cross(x, best)])
+
+
+def rotation_rate(rotation, desired, gain: float, max_rate: float) -> np.ndarray:
+    """Angular velocity (rad/s, world) turning ``rotation`` onto ``desired`` (both world, 3×3):
+    gain · log(R_d Rᵀ), at most ``max_rate``."""
+    err = pin.log3(np.asarray(desired) @ np.asarray(rotation).T)
+    angle = float(np.linalg.norm(err))
+    if angle < 1e-12:
+        return np.zeros(3)
+    return err / angle * min(gain * angle, max_rate)
+
+
+def rotation_error(rotation, desired) -> float:
+    """Angle (rad) between two rotations."""
+    return float(np.linalg.norm(pin.log3(np.asarray(desired) @ np.asarray(rotation).T)))
+
+
+def task_rows(gjm: np.ndarray, tool_axis, mode: str) -> np.ndarray:
+    """Selection of task rows from the 6×6 GJM (world axes) for ``mode`` in :data:`TASK_MODES`:
+    (3×6) linear; (5×6) linear + angular ⊥ tool axis; (6×6) full twist."""
+    if mode == "position":
+        return gjm[:3]
+    if mode == "position_axis":
+        return np.vstack([gjm[:3], perpendicular_basis(tool_axis) @ gjm[3:]])
+    if mode == "full":
+        return gjm
+    raise ValueError(f"task mode {mode!r} unknown; choose one of {TASK_MODES}")
+
+
+def task_vector(linear, angular, tool_axis, mode: str) -> np.ndarray:
+    """Desired task velocity matching :func:`task_rows` (m/s, rad/s, world axes)."""
+    linear = np.asarray(linear, dtype=float)
+    angular = np.zeros(3) if angular is None else np.asarray(angular, dtype=float)
+    if mode == "position":
+        return linear
+    if mode == "position_axis":
+        return np.concatenate([linear, perpendicular_basis(tool_axis) @ angular])
+    return np.concatenate([linear, angular])
+
+
+def condition_number(jac: np.ndarray, n_linear: int = 3, length: float = 0.1) -> float:
+    """κ = σ_max/σ_min of ``jac`` with rows past ``n_linear`` (angular, rad/s) scaled by
+    ``length`` (m) so both kinds of rows are in m/s; inf at a singularity."""
+    j = jac.copy()
+    j[n_linear:] *= length
+    s = np.linalg.svd(j, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 1e-12 else float("inf")
+
+
+def singularity_scale(condition: float, slow: float, stop: float) -> float:
+    """1 below ``slow``, linear to 0 at ``stop``, 0 beyond."""
+    if condition <= slow:
+        return 1.0
+    if condition >= stop:
+        return 0.0
+    return 1.0 - (condition - slow) / (stop - slow)
+
+
+def weighted_dls(jac: np.ndarray, v: np.ndarray, weight: np.ndarray, damping_max: float,
+                 sigma_threshold: float) -> Tuple[np.ndarray, np.ndarray, float]:
+    """Weighted damped least squares: θ̇ = W⁻¹Jᵀ(J W⁻¹ Jᵀ + λ²I)⁻¹ v with W symmetric positive
+    definite; λ² = λ_max²(1 − (σ_min/ε)²) when the smallest singular value σ_min of J W^-½ is
+    below ε. Returns (θ̇, the weighted pseudo-inverse n×m, λ)."""
+    evals, evecs = np.linalg.eigh(weight)
+    w_inv_half = evecs @ np.diag(1.0 / np.sqrt(evals)) @ evecs.T
+    jt = jac @ w_inv_half
+    u, s, vt = np.linalg.svd(jt, full_matrices=False)
+    s_min = s[-1] if s.size else 0.0
+    lam2 = 0.0
+    if s_min < sigma_threshold:
+        lam2 = damping_max ** 2 * (1.0 - (s_min / sigma_threshold) ** 2)
+    inv = w_inv_half @ vt.T @ np.diag(s / (s ** 2 + lam2)) @ u.T
+    return inv @ v, inv, float(np.sqrt(lam2))
+
+
+# ----------------------------------------------------------------- the law
+def resolve_rates(model: pin.Model, data: pin.Data, q, linear, angular=None, *,
+                  settings: RmrcSettings, speed_limit: np.ndarray, joint_limit: float,
+                  mode: str = "position_axis", secondary: Optional[np.ndarray] = None,
+                  speed_fraction: Optional[float] = None) -> RmrcResult:
+    """Joint rates (rad/s) realising the TCP velocity ``linear`` (m/s, world) and, by ``mode``,
+    ``angular`` (rad/s, world; only its part ⊥ the tool axis for ``position_axis``) with the base
+    free (zero momentum), under the limits listed in the module docstring.
+
+    ``q``: free-flyer configuration (13,) from odometry and joint states; ``speed_limit``: ω or
+    ω40 (rad/s, 6); ``joint_limit``: ±limit (rad); ``secondary``: joint rates (rad/s) wanted in
+    the null space (posture, limit repulsion); ``speed_fraction`` overrides the settings'.
+    """
+    q = dyn.check_q(model, q)
+    joints = q[7:]
+    frac = settings.speed_fraction if speed_fraction is None else float(speed_fraction)
+    gjm = dyn.generalized_jacobian(model, data, q, "tcp")
+    _, rot = tcp_pose(model, data, q)
+    tool_axis = rot[:, 0]
+    jac = task_rows(gjm, tool_axis, mode)
+    v = task_vector(linear, angular, tool_axis, mode)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"desired task velocity contains NaN or inf: {v.tolist()}")
+    bmap = base_rate_map(model, data, q)[3:]
+    weight = np.diag(np.asarray(settings.joint_weights, dtype=float)) \
+        + settings.base_rotation_weight * bmap.T @ bmap
+    kappa = condition_number(jac, 3, settings.condition_length_m)
+    flags = []
+
+    # saturation in the null space: freeze joints that the solution drives through a limit margin
+    lim_stop = joint_limit - settings.limit_stop_margin_rad
+    active = np.ones(N_JOINTS, dtype=bool)
+    rates = np.zeros(N_JOINTS)
+    lam = 0.0
+    for _ in range(N_JOINTS):
+        cols = np.flatnonzero(active)
+        if cols.size == 0:
+            rates = np.zeros(N_JOINTS)
+            break
+        sub_w = weight[np.ix_(cols, cols)]
+        sol, inv, lam = weighted_dls(jac[:, cols], v, sub_w, settings.damping_max,
+                                     settings.sigma_threshold)
+        rates = np.zeros(N_JOINTS)
+        rates[cols] = sol
+        if secondary is not None:
+            sec = np.asarray(secondary, dtype=float)[cols]
+            null = np.eye(cols.size) - inv @ jac[:, cols]
+            rates[cols] += null @ sec
+        outward = (np.abs(joints) >= lim_stop) & (np.sign(rates) == np.sign(joints)) & (rates != 0) & active
+        if not outward.any():
+            break
+        active &= ~outward
+    frozen = tuple(int(i) for i in np.flatnonzero(~active))
+    if frozen:
+        flags.append("joint_limit")
+
+    # singularity slow-down / stop, only when moving towards the singularity
+    sing = 1.0
+    if kappa > settings.condition_slowdown:
+        probe = q.copy()
+        probe[7:] = joints + rates * settings.condition_probe_s
+        jac_probe = task_rows(dyn.generalized_jacobian(model, data, probe, "tcp"),
+                              tcp_pose(model, data, probe)[1][:, 0], mode)
+        if condition_number(jac_probe, 3, settings.condition_length_m) > kappa:
+            sing = singularity_scale(kappa, settings.condition_slowdown, settings.condition_stop)
+            flags.append("singular" if sing == 0.0 else "slowdown")
+    rates = rates * sing
+
+    # joint-limit slow zone and the uniform speed scaling (ω or ω40)
+    caps = frac * np.asarray(speed_limit, dtype=float)
+    room = lim_stop - np.abs(joints)
+    toward = np.sign(rates) == np.sign(joints)
+    in_zone = toward & (room < settings.limit_slow_zone_rad) & active
+    caps = np.where(in_zone, caps * np.clip(room / settings.limit_slow_zone_rad, 0.0, 1.0), caps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.where(np.abs(rates) > 1e-12, np.abs(rates) / np.maximum(caps, 1e-12), 0.0)
+    worst = float(ratios.max()) if ratios.size else 0.0
+    speed = 1.0
+    if worst > 1.0:
+        speed = 1.0 / worst
+        binding = int(np.argmax(ratios))
+        flags.append("joint_limit" if in_zone[binding] else "speed_limited")
+    rates = rates * speed
+
+    status = "ok"
+    for name in ("singular", "joint_limit", "slowdown", "speed_limited"):
+        if name in flags:
+            status = name
+            break
+    return RmrcResult(rates=rates, tcp_twist=gjm @ rates, base_angular_velocity=bmap @ rates,
+                      condition=kappa, damping=lam, scale=sing * speed, frozen=frozen,
+                      status=status, flags=tuple(dict.fromkeys(flags)))
+
+
+def joint_space_rates(current, goal, speed_limit, speed_fraction: float, gain: float,
+                      joint_limit: float, margin: float, min_speed_fraction: float = 0.0) -> np.ndarray:
+    """Rates (rad/s) moving ``current`` towards ``goal`` (rad) on a straight joint-space line:
+    gain · (goal − current), clamped goal inside ±(limit − margin), scaled uniformly so no joint
+    exceeds speed_fraction · ``speed_limit`` (all joints arrive together), and (for
+    ``min_speed_fraction`` > 0) not below that fraction of it until the goal is reached (no
+    slow exponential tail: cruise, then stop within one period)."""
+    lim = joint_limit - margin
+    goal = np.clip(np.asarray(goal, dtype=float), -lim, lim)
+    rates = gain * (goal - np.asarray(current, dtype=float))
+    caps = np.asarray(speed_limit, dtype=float)
+    ratio = float(np.max(np.abs(rates) / caps))
+    if ratio > speed_fraction:
+        return rates * (speed_fraction / ratio)
+    if 1e-9 < ratio < min_speed_fraction:
+        return rates * (min_speed_fraction / ratio)
+    return rates
+
+
+# ----------------------------------------------------------------- inverse kinematics (plan)
+def solve_ik(model: pin.Model, data: pin.Data, joints0, target_position, target_axis=None, *,
+             settings: IkSettings, joint_limit: float, target_rotation=None,
+             base_position=(0.0, 0.0, 0.0), base_quaternion=(0.0, 0.0, 0.0, 1.0)
+             ) -> Tuple[np.ndarray, float, float]:
+    """Joints (rad) putting the TCP at ``target_position`` with its tool axis along ``target_axis``
+    (both in ``world``; the base held at the given pose, default the identity so that both are in
+    ``base_link``). With ``target_rotation`` (3×3, same frame) the full orientation is solved
+    and the returned angular error is the rotation's. Damped Gauss-Newton on the fixed-base
+    Jacobian from ``joints0``, joints kept inside ±(limit − margin).
+    Returns (joints, position error m, axis or rotation error rad)."""
+    lim = joint_limit - settings.limit_margin_rad
+    joints = np.clip(np.asarray(joints0, dtype=float).copy(), -lim, lim)
+    target = np.asarray(target_position, dtype=float)
+    axis = None if target_axis is None else np.asarray(target_axis, dtype=float) / np.linalg.norm(target_axis)
+    fid = dyn.frame_id(model, "tcp")
+    pos_err, ang_err = float("inf"), 0.0
+    for it in range(settings.iterations + 1):
+        q = dyn.configuration(base_position, base_quaternion, joints)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pose = data.oMf[fid]
+        jac = pin.getFrameJacobian(model, data, fid, dyn.LOCAL_WORLD_ALIGNED)[:, dyn.BASE:]
+        e_pos = target - pose.translation
+        pos_err = float(np.linalg.norm(e_pos))
+        rows, err = [jac[:3]], [e_pos]
+        ang_err = 0.0
+        if target_rotation is not None:
+            e_rot = pin.log3(np.asarray(target_rotation) @ pose.rotation.T)
+            ang_err = float(np.linalg.norm(e_rot))
+            rows.append(settings.axis_weight_m * jac[3:])
+            err.append(settings.axis_weight_m * e_rot)
+        elif axis is not None:
+            tool = pose.rotation[:, 0]
+            ang_err = axis_angle_error(tool, axis)
+            perp = perpendicular_basis(tool)
+            rows.append(settings.axis_weight_m * perp @ jac[3:])
+            err.append(settings.axis_weight_m * perp @ axis_alignment_rate(tool, axis, 1.0, np.pi))
+        if (pos_err < settings.position_tolerance_m and ang_err < settings.axis_tolerance_rad) \
+                or it == settings.iterations:
+            break
+        j = np.vstack(rows)
+        e = np.concatenate(err)
+        step = j.T @ np.linalg.solve(j @ j.T + settings.damping ** 2 * np.eye(j.shape[0]), e)
+        norm = np.linalg.norm(step)
+        if norm > settings.max_step_rad:
+            step *= settings.max_step_rad / norm
+        joints = np.clip(joints + step, -lim, lim)
+    return joints, pos_err, ang_err

@@ -1,0 +1,254 @@
+"""The hybrid capture state machine (procan_ros/capture_phases.py) without ROS or PyBullet.
+
+The plant here is kinematic and free-floating: the commanded rates move the joints exactly and
+the base follows the zero-momentum reaction −H_b⁻¹H_bm θ̇ (Pinocchio ``integrate``); the target
+is a still point in ``world``. The physics (servos, contacts, the real capture) is covered by
+test_closed_loop.py.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from procan_ros import dynamics as dyn
+from procan_ros import rmrc
+from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, TargetEstimate,
+                                       approach_axes, estimate_problem)
+from procan_ros.controller_config import load_controller_config
+from procan_ros.reach_bound import ReachBound
+from procan_ros.robot_config import load_robot_config
+
+ROBOT = load_robot_config()
+CFG = load_controller_config()
+HEAVY = ROBOT.base_mass("heavy")
+# reach bound of the heavy base (test_reach_bound.py computes it; fixed here to keep this fast)
+REACH = ReachBound(0.0, 0.668, np.zeros(6), np.zeros(6), HEAVY)
+STOWED = ROBOT.pose("stowed")
+TARGET = np.array([0.3, 0.0, 0.4])           # exp2_1, world
+DT = CFG.control_period_s
+
+
+class KinematicPlant:
+    """Free-floating kinematics driven by joint rates; the capture closes like the world's."""
+
+    def __init__(self, controller: CaptureController, joints, target=TARGET):
+        self.c = controller
+        self.q = dyn.configuration(joints=joints)
+        self.qd = np.zeros(6)
+        self.t = 0.0
+        self.target = np.asarray(target, float)
+        self.captured = False
+        self.closes = 0
+
+    def estimate(self, visible=True, stamp=None, position=None) -> TargetEstimate | None:
+        if not visible:
+            return None
+        rot = pin.Quaternion(self.q[3:7]).toRotationMatrix()
+        p = rot.T @ (self.target - self.q[:3]) if position is None else position
+        return TargetEstimate(p, np.eye(3) * 1e-6, self.t if stamp is None else stamp, True)
+
+    def step(self, est="auto"):
+        est = self.estimate() if isinstance(est, str) else est
+        out = self.c.step(ControlInput(self.t, self.q[7:].copy(), self.qd.copy(), self.q[:3].copy(),
+                                       self.q[3:7].copy(), est, self.captured))
+        if out.tool_close and not self.captured:
+            tcp, _ = rmrc.tcp_pose(self.c.model, self.c.data, self.q)
+            self.closes += 1
+            if np.linalg.norm(tcp - self.target) <= 0.03:
+                self.captured = True
+        model = self.c.payload_model if self.captured else self.c.model
+        data = self.c.payload_data if self.captured else self.c.data
+        vb = rmrc.base_rate_map(model, data, self.q) @ out.rates
+        self.q = pin.integrate(model, self.q, np.concatenate([vb, out.rates]) * DT)
+        if self.captured:  # the held cube rides with the TCP
+            self.target = rmrc.tcp_pose(self.c.model, self.c.data, self.q)[0]
+        self.qd = out.rates
+        self.t += DT
+        return out
+
+
+@pytest.fixture(scope="module")
+def controller():
+    return CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+
+
+def fresh(controller):
+    controller.reset()
+    return controller
+
+
+def test_scan_sweeps_only_the_wrist_until_the_target_is_seen(controller):
+    plant = KinematicPlant(fresh(controller), STOWED)
+    for _ in range(25):
+        out = plant.step(est=None)
+        assert out.phase == "SCAN" and not out.tool_close
+        assert np.all(out.rates[[0, 1, 2, 5]] == 0.0)
+        assert np.all(np.abs(out.rates) <= ROBOT.velocity_limit + 1e-12)
+    assert np.abs(out.rates[3:5]).max() > 0.1
+    out = plant.step()
+    assert out.phase == "APPROACH", out.reason
+    assert "approach along" in out.reason
+    plan = controller.plan
+    assert plan is not None and plan.clearance >= CFG.approach.clearance_m
+    # the cage comes in square to the cube: tool x along the (tilted) face normal
+    assert np.degrees(rmrc.axis_angle_error(plan.direction, [0, 0, 1])) <= np.degrees(CFG.approach.max_tilt_rad) + 1e-6
+
+
+def test_full_cycle_kinematic_to_done(controller):
+    """SCAN → APPROACH → SERVO → CAPTURE → RETRACT → DONE on the kinematic plant."""
+    plant = KinematicPlant(fresh(controller), STOWED)
+    phases = []
+    prev = np.zeros(6)
+    max_step = np.asarray(CFG.max_joint_acceleration_rad_s2) * DT
+    for _ in range(int(60 / DT)):
+        out = plant.step(est=plant.estimate(visible=plant.t > 0.5))
+        if not phases or phases[-1] != out.phase:
+            phases.append(out.phase)
+        limit = ROBOT.velocity_limit_payload if plant.captured else ROBOT.velocity_limit
+        assert np.all(np.abs(out.rates) <= limit + 1e-9)
+        assert np.all(np.abs(out.rates - prev) <= max_step + 1e-9)     # never a jump
+        prev = out.rates
+        if out.phase in ("DONE", "ABORT"):
+            break
+    assert out.phase == "DONE", (phases, out.reason)
+    assert phases[:3] == ["SCAN", "APPROACH", "SERVO"] and "RETRACT" in phases
+    assert plant.captured and plant.closes >= 1
+    goal = controller.retract_goal
+    assert np.max(np.abs(plant.q[7:] - goal)) < CFG.retract.tolerance_rad + 1e-6
+    np.testing.assert_allclose(goal[1:], STOWED[1:])
+
+
+def _into_servo(controller):
+    plant = KinematicPlant(fresh(controller), STOWED)
+    for _ in range(int(30 / DT)):
+        out = plant.step()
+        if out.phase == "SERVO":
+            return plant, out
+    raise AssertionError(f"never reached SERVO: {out.phase} {out.reason}")
+
+
+def test_stale_and_nan_estimates_hold_then_scan_never_jump(controller):
+    plant, out = _into_servo(controller)
+    for _ in range(10):
+        out = plant.step()
+    assert np.abs(out.rates).max() > 0.0
+    frozen_stamp = plant.t
+    max_step = np.asarray(CFG.max_joint_acceleration_rad_s2) * DT
+    prev = out.rates
+    # NaN estimates: ignored; the last good fix is still fresh for stale_after_s
+    for _ in range(3):
+        out = plant.step(est=TargetEstimate(np.array([np.nan, 0, 0]), np.eye(3), plant.t))
+        assert out.info["estimate_problem"] == "NaN in estimate"
+        assert np.all(np.abs(out.rates - prev) <= max_step + 1e-9)
+        prev = out.rates
+    # then only stale estimates: hold (rates ramp down to zero, no jump), later SCAN
+    seen = []
+    for _ in range(int((CFG.estimate.lost_after_s + 1.0) / DT)):
+        out = plant.step(est=plant.estimate(stamp=frozen_stamp))
+        assert np.all(np.abs(out.rates - prev) <= max_step + 1e-9)
+        prev = out.rates
+        seen.append((out.phase, out.reason))
+    held = [r for p, r in seen if p == "SERVO" and r.startswith("holding")]
+    assert held, seen[:5]
+    assert seen[-1][0] == "SCAN" and "track lost" in seen[-1][1]
+    # while holding, the command decays to zero
+    idx = [i for i, (p, r) in enumerate(seen) if r.startswith("holding")]
+    assert idx and max(abs(v) for v in controller.prev_rates) < 1.0
+
+
+def test_untracked_and_too_uncertain_estimates_are_ignored():
+    est = TargetEstimate(np.zeros(3), np.eye(3) * 1e-6, 1.0, tracking=False)
+    assert estimate_problem(est, 1.0, 0.4, 0.05) == "estimate not tracking"
+    est = TargetEstimate(np.zeros(3), np.eye(3) * 0.2 ** 2, 1.0)
+    assert estimate_problem(est, 1.0, 0.4, 0.05) == "estimate too uncertain"
+    est = TargetEstimate(np.zeros(3), np.eye(3) * 1e-6, 0.2)
+    assert estimate_problem(est, 1.0, 0.4, 0.05) == "stale estimate"
+    assert estimate_problem(None, 1.0, 0.4, 0.05) == "no estimate"
+    est = TargetEstimate(np.zeros(2), np.eye(3), 1.0)
+    assert estimate_problem(est, 1.0, 0.4, 0.05) == "malformed estimate"
+    assert estimate_problem(TargetEstimate(np.zeros(3), np.eye(3) * 1e-6, 1.0), 1.0, 0.4, 0.05) is None
+
+
+@pytest.mark.parametrize("target, match", [
+    ([0.12, 0.05, 0.05], "target at the base"),
+    ([0.9, 0.2, 0.8], "target beyond any reach"),
+])
+def test_impossible_targets_abort_with_a_reason(controller, target, match):
+    plant = KinematicPlant(fresh(controller), STOWED, target=target)
+    out = plant.step()
+    assert out.phase == "ABORT"
+    assert match in out.reason
+    out = plant.step()
+    assert out.phase == "ABORT" and np.abs(out.rates).max() <= np.max(CFG.max_joint_acceleration_rad_s2) * DT
+
+
+def test_missed_capture_reopens_and_retries_then_aborts(controller):
+    """A tool that never reports a capture: close, open after close_timeout_s, retry, give up."""
+    plant, out = _into_servo(controller)
+    closes, opened_after_close = 0, 0
+    last_close = False
+    for _ in range(int(40 / DT)):
+        out = plant.c.step(ControlInput(plant.t, plant.q[7:].copy(), plant.qd.copy(), plant.q[:3].copy(),
+                                        plant.q[3:7].copy(), plant.estimate(), False))
+        vb = rmrc.base_rate_map(plant.c.model, plant.c.data, plant.q) @ out.rates
+        plant.q = pin.integrate(plant.c.model, plant.q, np.concatenate([vb, out.rates]) * DT)
+        plant.qd = out.rates
+        plant.t += DT
+        if out.tool_close and not last_close:
+            closes += 1
+        if last_close and not out.tool_close:
+            opened_after_close += 1
+        last_close = out.tool_close
+        if out.phase == "ABORT":
+            break
+    assert out.phase == "ABORT" and "capture failed" in out.reason
+    assert closes == CFG.capture.max_attempts
+    assert opened_after_close >= CFG.capture.max_attempts - 1
+
+
+def test_out_of_bound_target_ends_at_the_bound(controller):
+    """A target just outside the free-floating reach: the controller aims at the bound and
+    aborts saying so (here with a deliberately small bound)."""
+    small = ReachBound(0.0, 0.45, np.zeros(6), np.zeros(6), HEAVY)
+    c = CaptureController(ROBOT, CFG, HEAVY, reach=small)
+    plant = KinematicPlant(c, STOWED)
+    for _ in range(int(60 / DT)):
+        out = plant.step()
+        if out.phase == "ABORT":
+            break
+    assert out.phase == "ABORT"
+    assert "outside the reach bound" in out.reason
+    com = c.com_world
+    tcp, _ = rmrc.tcp_pose(c.model, c.data, plant.q)
+    assert abs(np.linalg.norm(tcp - com) - small.r_max) < 0.01     # ended within 1 cm of the bound
+
+
+def test_study_preset_runs_with_its_slower_gains(controller):
+    """Same state, same error: the study's PID asks for a slower TCP than ours."""
+    study = CaptureController(ROBOT, load_controller_config(preset="study"), HEAVY, reach=REACH)
+    plant, out = _into_servo(controller)
+    state = plant.q.copy()
+    speed = {}
+    for name, c in (("default", controller), ("study", study)):
+        if name == "study":
+            c.reset()
+            c.step(ControlInput(plant.t, state[7:], np.zeros(6), state[:3], state[3:7], plant.estimate(), False))
+            # hand it the same plan and phase as ours, then one servo cycle
+            c.plan, c.plan_target, c.com_world = controller.plan, controller.plan_target, controller.com_world
+            c._enter(Phase.SERVO, plant.t, "test")
+            c.d_ref = CFG.approach.standoff_m
+        c.prev_rates = np.zeros(6)
+        res = c.step(ControlInput(plant.t + DT, state[7:], np.zeros(6), state[:3], state[3:7],
+                                  plant.estimate(stamp=plant.t + DT), False))
+        assert res.phase == "SERVO", res.reason
+        speed[name] = float(np.linalg.norm(res.rates))
+    assert study.cfg.servo.lateral.kp == 0.1
+    assert speed["study"] < speed["default"]
+
+
+def test_pid_axes_are_orthonormal_with_depth_along_the_approach():
+    for a in ([0, 0, 1.0], [1.0, 0, 0], [0.3, -0.5, 0.8]):
+        axes = approach_axes(a)
+        np.testing.assert_allclose(axes @ axes.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(axes[2], np.asarray(a) / np.linalg.norm(a))

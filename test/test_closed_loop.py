@@ -1,0 +1,41 @@
+"""Closed loop without ROS: the controller core captures exp2_1 in the PyBullet world.
+
+Runs test/closed_loop_harness.py (test-only: the target estimate there is the world's ground
+truth, seen only while the target is in the camera's view, standing in for detector + range
+fusion). ~5-15 s wall on this machine.
+"""
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from closed_loop_harness import run_scenario  # noqa: E402
+
+STUDY_TIME_S = 43.3        # exp2_1 in the study (PROCAN.md §7)
+STUDY_ATTITUDE_RAD = 0.535
+
+
+@pytest.fixture(scope="module")
+def exp2_1():
+    return run_scenario("exp2_1", noise_std=0.002, seed=1)
+
+
+def test_exp2_1_captures_and_stows(exp2_1):
+    r = exp2_1
+    assert r.captured, r.reason
+    assert r.final_phase == "DONE", r.reason
+    assert r.time_to_capture_s <= STUDY_TIME_S / 2          # the issue's goal: half the study's time
+    assert r.collisions == 0                                 # never clipped the CubeSat
+    assert r.capture_attempts == 1
+    assert r.command_ratio_max <= 1.0 + 1e-9                 # commands within ω (ω40 while held)
+    assert r.final_tcp_error_m < 0.03                        # the cube is in the cage
+    assert [p for _, p, _ in r.phases][:4] == ["APPROACH", "SERVO", "CAPTURE", "RETRACT"]
+    assert max(r.base_attitude_max_rad) < STUDY_ATTITUDE_RAD  # better than the study ...
+
+
+@pytest.mark.xfail(strict=True, reason="max base attitude ~0.36-0.40 rad (approach pitch, retraction "
+                                       "with the 2 kg payload): not yet half the study's 0.535 rad")
+def test_exp2_1_attitude_half_the_study(exp2_1):
+    assert max(exp2_1.base_attitude_max_rad) <= STUDY_ATTITUDE_RAD / 2

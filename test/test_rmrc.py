@@ -1,0 +1,219 @@
+"""The GJM resolved-motion-rate law (procan_ros/rmrc.py) with the Pinocchio dynamics core, no ROS."""
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from procan_ros import dynamics as dyn
+from procan_ros import rmrc
+from procan_ros.controller_config import ConfigError, load_controller_config, load_controller_yaml, \
+    parse_controller_config
+from procan_ros.robot_config import load_robot_config
+
+ROBOT = load_robot_config()
+CFG = load_controller_config()
+MODEL = dyn.build_model(ROBOT.base_mass("heavy"))
+DATA = MODEL.createData()
+# a well-conditioned capture-like pose (exp2_1's capture pose), base turned a little
+JOINTS = np.array([0.18, 1.62, 1.56, -0.18, -1.51, 0.01])
+Q = dyn.configuration((0.01, -0.02, 0.03), pin.Quaternion(pin.exp3(np.array([0.1, -0.2, 0.05]))).coeffs(),
+                      JOINTS)
+
+
+def _resolve(q=Q, linear=(0.03, -0.02, 0.04), angular=(0.0, 0.0, 0.0), mode="full", settings=None,
+             limit=None, **kw):
+    return rmrc.resolve_rates(MODEL, DATA, q, np.asarray(linear), np.asarray(angular),
+                              settings=settings or CFG.rmrc,
+                              speed_limit=ROBOT.velocity_limit if limit is None else limit,
+                              joint_limit=ROBOT.joint_limit, mode=mode, **kw)
+
+
+def _free_floating_tcp_twist(q, rates, dt=1e-4):
+    """TCP twist (world) measured by integrating the free-floating kinematics (zero momentum):
+    an independent check of what J* predicts."""
+    vb = rmrc.base_rate_map(MODEL, DATA, q) @ rates
+    q2 = pin.integrate(MODEL, q, np.concatenate([vb, rates]) * dt)
+    p1, r1 = rmrc.tcp_pose(MODEL, DATA, q)
+    p2, r2 = rmrc.tcp_pose(MODEL, DATA, q2)
+    return np.concatenate([(p2 - p1) / dt, pin.log3(r2 @ r1.T) / dt])
+
+
+@pytest.mark.parametrize("mode", ["full", "position", "position_axis"])
+def test_rates_produce_the_desired_tcp_velocity_through_the_gjm(mode):
+    v, w = np.array([0.03, -0.02, 0.04]), np.array([0.1, -0.05, 0.2])
+    res = _resolve(linear=v, angular=w, mode=mode)
+    assert res.status == "ok" and res.scale == 1.0
+    measured = _free_floating_tcp_twist(Q, res.rates)
+    np.testing.assert_allclose(measured[:3], v, atol=2e-4)
+    if mode == "full":
+        np.testing.assert_allclose(measured[3:], w, atol=2e-3)
+    if mode == "position_axis":   # only the components across the tool axis are imposed
+        perp = rmrc.perpendicular_basis(rmrc.tcp_pose(MODEL, DATA, Q)[1][:, 0])
+        np.testing.assert_allclose(perp @ measured[3:], perp @ w, atol=2e-3)
+    np.testing.assert_allclose(res.tcp_twist, measured, atol=3e-3)
+
+
+def test_the_base_reacts_and_the_gjm_accounts_for_it():
+    """The same rates through the fixed-base Jacobian would miss the target velocity."""
+    res = _resolve(mode="position")
+    _, j_m = dyn.jacobian_blocks(MODEL, DATA, Q)
+    fixed_base_prediction = j_m[:3] @ res.rates
+    assert np.linalg.norm(fixed_base_prediction - np.array([0.03, -0.02, 0.04])) > 5e-3
+    assert np.linalg.norm(res.base_angular_velocity) > 1e-3
+
+
+def test_redundancy_reduces_base_rotation():
+    no_weight = dataclasses.replace(CFG.rmrc, base_rotation_weight=0.0)
+    heavy_weight = dataclasses.replace(CFG.rmrc, base_rotation_weight=200.0)
+    plain = _resolve(mode="position", settings=no_weight)
+    weighted = _resolve(mode="position", settings=heavy_weight)
+    # both realise the task ...
+    np.testing.assert_allclose(plain.tcp_twist[:3], weighted.tcp_twist[:3], atol=1e-4)
+    # ... the weighted one with a clearly slower base rotation
+    assert np.linalg.norm(weighted.base_angular_velocity) < 0.5 * np.linalg.norm(plain.base_angular_velocity)
+
+
+@pytest.mark.parametrize("payload", [False, True])
+def test_uniform_scaling_respects_omega_and_keeps_the_direction(payload):
+    limit = ROBOT.velocity_limit_payload if payload else ROBOT.velocity_limit
+    v = np.array([0.6, -0.4, 0.5])          # far too fast for the servos
+    res = _resolve(linear=v, mode="position", limit=limit)
+    assert res.status == "speed_limited"
+    assert np.all(np.abs(res.rates) <= CFG.rmrc.speed_fraction * limit + 1e-12)
+    assert np.max(np.abs(res.rates) / limit) == pytest.approx(CFG.rmrc.speed_fraction)
+    direction = res.tcp_twist[:3] / np.linalg.norm(res.tcp_twist[:3])
+    np.testing.assert_allclose(direction, v / np.linalg.norm(v), atol=1e-3)
+
+
+def test_dls_stays_bounded_at_a_singularity():
+    """Stretched arm, wrist aligned (j5 = 0): the plain inverse blows up, DLS does not."""
+    q = dyn.configuration(joints=[0.0, 0.5, 0.0, 0.0, 0.0, 0.0])
+    gjm = dyn.generalized_jacobian(MODEL, DATA, q)
+    s = np.linalg.svd(gjm, compute_uv=False)
+    assert s[-1] / s[0] < 0.01           # (nearly) singular in 6-D
+    plain = np.linalg.pinv(gjm) @ np.array([0.05, 0, 0, 0, 0, 0.1])
+    rates, _, lam = rmrc.weighted_dls(gjm, np.array([0.05, 0, 0, 0, 0, 0.1]), np.eye(6),
+                                      CFG.rmrc.damping_max, CFG.rmrc.sigma_threshold)
+    assert lam == pytest.approx(CFG.rmrc.damping_max, rel=0.05)
+    assert np.all(np.isfinite(rates)) and np.linalg.norm(rates) < 0.2 * np.linalg.norm(plain)
+    res = _resolve(q=q, linear=(0.05, 0.0, 0.0), angular=(0.0, 0.0, 0.1), mode="full")
+    assert np.all(np.isfinite(res.rates)) and np.all(np.abs(res.rates) <= ROBOT.velocity_limit + 1e-12)
+    assert res.condition > CFG.rmrc.condition_stop
+
+
+def test_singularity_thresholds_slow_then_stop():
+    assert rmrc.singularity_scale(10.0, 17.0, 30.0) == 1.0
+    assert rmrc.singularity_scale(23.5, 17.0, 30.0) == pytest.approx(0.5)
+    assert rmrc.singularity_scale(31.0, 17.0, 30.0) == 0.0
+    # stretching the arm further (towards the singularity) from a near-singular pose is stopped,
+    # folding it back (away) is not
+    q = dyn.configuration(joints=[0.0, 0.6, 0.12, 0.0, -0.2, 0.0])
+    tcp, _ = rmrc.tcp_pose(MODEL, DATA, q)
+    shoulder = dyn.frame_pose(MODEL, DATA, q, "link2").translation
+    out = (tcp - shoulder) / np.linalg.norm(tcp - shoulder)
+    towards = _resolve(q=q, linear=0.05 * out, mode="position_axis")
+    away = _resolve(q=q, linear=-0.05 * out, mode="position_axis")
+    assert towards.condition > CFG.rmrc.condition_slowdown
+    assert "slowdown" in towards.flags or "singular" in towards.flags
+    assert towards.scale < 1.0
+    assert "slowdown" not in away.flags and "singular" not in away.flags
+    assert np.linalg.norm(away.rates) > np.linalg.norm(towards.rates)
+
+
+def test_joint_limit_margins_freeze_and_slow_joints():
+    lim = ROBOT.joint_limit
+    stop = lim - CFG.rmrc.limit_stop_margin_rad
+    joints = JOINTS.copy()
+    joints[2] = stop + 0.01                      # j3 inside its stop margin
+    q = dyn.configuration(joints=joints)
+    # find a TCP velocity that the plain law would serve by driving j3 outwards
+    gjm = dyn.generalized_jacobian(MODEL, DATA, q)
+    v = gjm[:3] @ np.array([0, 0, 0.05, 0, 0, 0])
+    res = _resolve(q=q, linear=v, mode="position")
+    assert 2 in res.frozen and res.rates[2] == 0.0
+    assert "joint_limit" in res.flags
+    # the other joints take over (damped: the reduced arm is less dexterous)
+    cos = res.tcp_twist[:3] @ v / np.linalg.norm(res.tcp_twist[:3]) / np.linalg.norm(v)
+    assert cos > 0.95 and np.linalg.norm(res.tcp_twist[:3]) > 0.5 * np.linalg.norm(v)
+    # inward motion of the same joint is allowed
+    res_in = _resolve(q=q, linear=-v, mode="position")
+    assert 2 not in res_in.frozen
+    # in the slow zone the outward rate is capped in proportion to the room left
+    joints[2] = stop - 0.5 * CFG.rmrc.limit_slow_zone_rad
+    q = dyn.configuration(joints=joints)
+    res = _resolve(q=q, linear=5 * v, mode="position")
+    assert abs(res.rates[2]) <= 0.5 * CFG.rmrc.speed_fraction * ROBOT.velocity_limit[2] + 1e-9
+
+
+def test_joint_space_rates_arrive_together_within_limits():
+    cur, goal = np.array([0.0, 2.6, 2.6, 1.57, 0.0, 0.0]), np.array([0.2, 1.5, 2.0, 0.0, -1.5, 0.2])
+    r = rmrc.joint_space_rates(cur, goal, ROBOT.velocity_limit_payload, 0.9, 2.0, ROBOT.joint_limit, 0.06)
+    assert np.max(np.abs(r) / ROBOT.velocity_limit_payload) == pytest.approx(0.9)
+    np.testing.assert_allclose(r / np.linalg.norm(r), (goal - cur) / np.linalg.norm(goal - cur))
+    # a goal beyond the limits is clamped inside them
+    r = rmrc.joint_space_rates(np.zeros(6), np.full(6, 4.0), ROBOT.velocity_limit, 1.0, 1.0, np.pi, 0.1)
+    assert np.all(r > 0)
+    # near the goal: no crawl below the cruise fraction
+    r = rmrc.joint_space_rates(cur, cur + 1e-3, ROBOT.velocity_limit, 0.9, 2.0, np.pi, 0.06,
+                               min_speed_fraction=0.2)
+    assert np.max(np.abs(r) / ROBOT.velocity_limit) == pytest.approx(0.2)
+
+
+def test_ik_reaches_a_pose_and_face_aligned_rotation_is_square():
+    target = np.array([0.3, 0.0, 0.4])
+    axis = np.array([0.0, 0.0, 1.0])
+    r_d = rmrc.face_aligned_rotation(axis, np.array([0.1, 1.0, 0.0]))
+    np.testing.assert_allclose(r_d @ r_d.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(r_d[:, 0], axis)
+    assert abs(r_d[:, 1] @ np.array([0, 1.0, 0])) == pytest.approx(1.0)
+    joints, pos_err, rot_err = rmrc.solve_ik(MODEL, DATA, [0.0, 1.2, 1.6, 0.0, -1.2, 0.0], target,
+                                             settings=CFG.ik, joint_limit=ROBOT.joint_limit,
+                                             target_rotation=r_d)
+    assert pos_err < 2e-3 and rot_err < 0.01
+    p, r = rmrc.tcp_pose(MODEL, DATA, dyn.configuration(joints=joints))
+    np.testing.assert_allclose(p, target, atol=2e-3)
+    assert rmrc.rotation_error(r, r_d) < 0.01
+    assert np.all(np.abs(joints) <= ROBOT.joint_limit - CFG.ik.limit_margin_rad + 1e-12)
+
+
+def test_bad_inputs_are_refused():
+    with pytest.raises(ValueError):
+        _resolve(linear=(np.nan, 0, 0))
+    with pytest.raises(dyn.ModelError):
+        _resolve(q=np.full(13, np.nan))
+
+
+# ------------------------------------------------------------------ the controller config loader
+def test_presets_load_with_the_study_gains():
+    study = load_controller_config(preset="study")
+    assert (study.servo.lateral.kp, study.servo.lateral.ki, study.servo.lateral.kd) == (0.1, 0.01, 0.01)
+    assert (study.servo.depth.kp, study.servo.depth.ki, study.servo.depth.kd) == (0.1, 0.01, 0.01)
+    assert (study.servo.vertical.kp, study.servo.vertical.ki, study.servo.vertical.kd) == (0.15, 0.0, 0.01)
+    assert CFG.preset == "default" and CFG.servo.lateral.kp > study.servo.lateral.kp
+    assert (CFG.rmrc.condition_slowdown, CFG.rmrc.condition_stop) == (17.0, 30.0)
+    assert study.rmrc == CFG.rmrc            # only the gains differ
+
+
+@pytest.mark.parametrize("path, value, match", [
+    (("common", "rmrc", "damping_max"), -1.0, "rmrc.damping_max"),
+    (("common", "rmrc", "joint_weights"), [1, 1, 1], "rmrc.joint_weights"),
+    (("common", "servo", "lateral", "kp"), "fast", "servo.lateral.kp"),
+    (("common", "capture", "dwell_s"), float("nan"), "capture.dwell_s"),
+    (("common", "capture", "max_attempts"), 1.5, "capture.max_attempts"),
+    (("common", "scan", "joints"), ["j4", "j9"], "scan.joints"),
+    (("common", "approach", "directions"), [[0, 0, 0]], r"approach.directions\[0\]"),
+    (("common", "rmrc", "condition_stop"), 10.0, "condition_stop"),
+    (("common", "rmrc", "dampnig_max"), 0.1, "dampnig_max"),
+    (("presets", "study", "servo", "latteral"), {}, "latteral"),
+])
+def test_malformed_values_name_the_key(path, value, match):
+    raw = load_controller_yaml()
+    node = raw
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    with pytest.raises(ConfigError, match=match):
+        parse_controller_config(raw, "study" if path[0] == "presets" else None, "test.yaml")
+    with pytest.raises(ConfigError, match="preset 'fastest' unknown"):
+        parse_controller_config(load_controller_yaml(), "fastest")
