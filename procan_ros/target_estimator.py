@@ -212,6 +212,25 @@ class Estimate:
     position: np.ndarray
     velocity: np.ndarray
     covariance: np.ndarray
+    orientation: np.ndarray = field(default_factory=lambda: np.eye(3))  # cube → world, one of 24 equivalent
+    orientation_covariance: np.ndarray = field(default_factory=lambda: np.eye(3) * 1e6)  # rad², world axes
+
+
+CUBE_SYMMETRIES = Rotation.create_group("O").as_matrix()  # (24, 3, 3): the cube's rotations onto itself
+
+
+def mean_orientation(rotations: np.ndarray, weights: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Weighted mean of cube orientations modulo the cube's symmetry, and the covariance (rad²)
+    of the hypotheses about it (rotation vectors of R_k R̄ᵀ, i.e. about the ``world`` axes).
+    Each hypothesis is first replaced by its symmetric equivalent nearest to the best one."""
+    best = rotations[int(np.argmax(weights))]
+    cand = np.einsum("nij,sjk->nsik", rotations, CUBE_SYMMETRIES)             # (N, 24, 3, 3)
+    score = np.einsum("ij,nsij->ns", best, cand)                               # tr(Bᵀ R S)
+    aligned = cand[np.arange(len(rotations)), np.argmax(score, axis=1)]
+    u, _, vt = np.linalg.svd(np.einsum("n,nij->ij", weights, aligned))
+    mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    dev = Rotation.from_matrix(aligned @ mean.T).as_rotvec()
+    return mean, np.einsum("n,ni,nj->ij", weights, dev, dev)
 
 
 @dataclass
@@ -277,6 +296,7 @@ class TargetTracker:
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
     max_gated_in_a_row: int = 5      # this many detections gated out in a row: the track is wrong, restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
+    orientation_floor_rad: float = 0.02  # the same for the orientation (std, rad)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
     seed: int = 0
     state: Optional[TrackState] = None
@@ -356,7 +376,9 @@ class TargetTracker:
         if st is None:
             return None
         cov = st.p[:3, :3] + np.eye(3) * self.covariance_floor_m ** 2
-        return Estimate(st.stamp, st.x[:3].copy(), st.x[3:].copy(), cov)
+        rot, rot_cov = mean_orientation(st.rotations, np.exp(st.log_w))
+        rot_cov = rot_cov + np.eye(3) * self.orientation_floor_rad ** 2
+        return Estimate(st.stamp, st.x[:3].copy(), st.x[3:].copy(), cov, rot, rot_cov)
 
     def orientation_spread(self) -> float:
         """Effective sample size fraction of the orientation hypotheses (1: undecided)."""

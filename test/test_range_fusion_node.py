@@ -152,4 +152,11 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     assert np.linalg.norm(err) < 0.005, err
     assert err @ np.linalg.solve(cov, err) < 16.3  # inside the 99.9 % ellipsoid
     assert status[-1].message == "TRACKING"
+    o = last.pose.pose.orientation  # the cube is axis-aligned in world: base_link sees it yawed by -YAW
+    q_b = np.array([o.x, o.y, o.z, o.w])
+    from scipy.spatial.transform import Rotation
+    from procan_ros.target_estimator import CUBE_SYMMETRIES
+    r_cube_b = Rotation.from_quat(q_b).as_matrix()
+    angle = min(Rotation.from_matrix(r_b @ r_cube_b @ s).magnitude() for s in CUBE_SYMMETRIES)
+    assert angle < np.radians(5)
     assert "dropped" in out

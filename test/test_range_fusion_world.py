@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from procan_ros.target_estimator import SensorModel, TargetTracker
+from scipy.spatial.transform import Rotation
+
+from procan_ros.target_estimator import CUBE_SYMMETRIES, SensorModel, TargetTracker
 from world_sweep import evaluate, run_sweep
 
 
@@ -24,11 +26,17 @@ def static_sweep():
 
 
 def test_laser_fusion_in_the_world(static_sweep):
-    rows = evaluate(static_sweep, TargetTracker(model=SensorModel(pixel_std=1.0)))
+    tracker = TargetTracker(model=SensorModel(pixel_std=1.0))
+    rows = evaluate(static_sweep, tracker)
     on = rows[rows[:, 3] > 0]
     assert len(on) > 100
     assert rms(on[:, 1]) < 0.005
     assert np.mean(on[:, 2] < 7.81) >= 0.9
+    # the cube's attitude comes out too (exp2_1: axis-aligned), modulo its 24 symmetries
+    est = tracker.published()
+    angle = min(Rotation.from_matrix(est.orientation @ s).magnitude() for s in CUBE_SYMMETRIES)
+    assert angle < np.radians(2)
+    assert np.all(np.sqrt(np.diag(est.orientation_covariance)) < np.radians(5))
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,10 @@ Subscribes ``/detector/detections`` (PointCloud2 table, :mod:`procan_ros.detecti
 ``/camera/camera_info``, ``/laser/range`` (sensor-data QoS), ``/joint_states`` and ``/base/odom``
 (the camera and laser poses at each measurement's stamp: :mod:`procan_ros.sensor_poses`).
 Publishes ``/target/estimate`` (geometry_msgs/PoseWithCovarianceStamped, frame ``base_link`` at the
-measurement's stamp; position = the CubeSat centre, covariance of the position in m²; the
-orientation is not estimated: identity with variance 1e6), ``/target/estimate_world`` (the same in
-``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
+measurement's stamp; position = the CubeSat centre, covariance of the position in m²;
+orientation = the cube's attitude, one of its 24 symmetric equivalents (the one nearest the
+filter's best hypothesis), with its covariance in rad² about the frame's axes — large while
+the attitude is still ambiguous), ``/target/estimate_world`` (the same in ``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
 NO_TRACK, values ``stamp``, ``laser_on_target``, ``orientation_ess``; transient-local, on every
 change and at 2 Hz) and ``/diagnostics``. The filter is :class:`procan_ros.target_estimator.TargetTracker`.
 
@@ -24,6 +25,7 @@ import time
 from typing import List, Optional
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
@@ -219,21 +221,24 @@ class RangeFusionNode(Node):
         stamp = stamp_from_seconds(t)
         b_p, b_r = base
         pos_b = b_r.T @ (est.position - b_p)
-        cov_b = b_r.T @ est.covariance @ b_r
-        self.pub_est.publish(self._pose_msg(stamp, "base_link", pos_b, cov_b))
-        self.pub_est_world.publish(self._pose_msg(stamp, "world", est.position, est.covariance))
+        self.pub_est.publish(self._pose_msg(stamp, "base_link", pos_b, b_r.T @ est.covariance @ b_r,
+                                            b_r.T @ est.orientation, b_r.T @ est.orientation_covariance @ b_r))
+        self.pub_est_world.publish(self._pose_msg(stamp, "world", est.position, est.covariance,
+                                                  est.orientation, est.orientation_covariance))
         self.counts["estimates_published"] += 1
 
     @staticmethod
-    def _pose_msg(stamp, frame: str, pos: np.ndarray, cov3: np.ndarray) -> PoseWithCovarianceStamped:
+    def _pose_msg(stamp, frame: str, pos: np.ndarray, cov3: np.ndarray, rot: np.ndarray,
+                  rot_cov: np.ndarray) -> PoseWithCovarianceStamped:
         msg = PoseWithCovarianceStamped()
         msg.header.stamp = stamp
         msg.header.frame_id = frame
         msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = (float(v) for v in pos)
-        msg.pose.pose.orientation.w = 1.0
+        o = msg.pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in Rotation.from_matrix(rot).as_quat())
         cov = np.zeros((6, 6))
         cov[:3, :3] = 0.5 * (cov3 + cov3.T)
-        cov[3:, 3:] = np.eye(3) * UNKNOWN_ORIENTATION_VAR
+        cov[3:, 3:] = np.minimum(0.5 * (rot_cov + rot_cov.T), UNKNOWN_ORIENTATION_VAR)
         msg.pose.covariance = [float(v) for v in cov.ravel()]
         return msg
 
