@@ -5,8 +5,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "procan_ros"
-NODES = ["world", "servo_driver", "range_fusion", "recorder", "player", "scripted_motion"]
-PENDING = ["detector", "controller"]
+NODES = ["world", "servo_driver", "range_fusion", "controller", "recorder", "player", "scripted_motion"]
+PENDING = ["detector"]
 
 
 def share(sub, pattern):

@@ -34,7 +34,8 @@ from procan_ros.run_plots import write_plots
 from procan_ros.run_summary import summarize
 from procan_ros.scenario import Scenario
 
-STOP_ORDER = ("commander", "servo_driver", "world", "recorder")
+STOP_ORDER = ("commander", "servo_driver", "detector", "range_fusion", "world", "recorder")
+PERCEPTION_COMMANDERS = ("controller",)  # commanders that need the detector and range fusion
 
 
 def _terminate(*_):
@@ -67,9 +68,13 @@ class RunOptions:
 
 def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]:
     """The nodes of a run and their parameters (config defaults merged with the scenario)."""
-    # /joint_states subscribers before t = 0: recorder, servo_driver, commander, the runner's monitor
-    world = {"scenario": str(scenario.path), "startup.min_subscribers": 4,
+    # /joint_states subscribers before t = 0: recorder, servo_driver, commander, the runner's
+    # monitor (+ range_fusion with the capture controller)
+    perception = opts.commander in PERCEPTION_COMMANDERS
+    world = {"scenario": str(scenario.path), "startup.min_subscribers": 5 if perception else 4,
              "startup.wait_all_topics": True}
+    if perception:  # the detector loads torch, the controller computes its reach bound
+        world.update({"startup.min_image_subscribers": 2, "startup.timeout_s": 90.0})
     if opts.lockstep:
         world["physics.lockstep"] = True
     if opts.real_time_factor is not None:
@@ -78,8 +83,12 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
     driver = {"fixed_period": True} if opts.lockstep else {}
     specs = [NodeSpec("recorder", "recorder", "recorder", recorder),
              NodeSpec("servo_driver", "servo_driver", "servo_driver", driver),
-             NodeSpec("commander", opts.commander, opts.commander, {}),
+             NodeSpec("commander", opts.commander, opts.commander,
+                      {"base_mass": str(scenario.base_mass)} if perception else {}),
              NodeSpec("world", "world", "world", world)]
+    if perception:
+        specs[2:2] = [NodeSpec("detector", "detector", "detector", {}),
+                      NodeSpec("range_fusion", "range_fusion", "range_fusion", {})]
     defaults = load_node_defaults()
     for spec in specs:
         spec.params = {**defaults.get(spec.node_name, {}), **spec.params}

@@ -79,6 +79,11 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         summary["energy_j"] = used_ah * 3600.0 * last.voltage
     else:
         summary["energy_mah"] = summary["energy_j"] = None
+    for key, name in (("reason", "final_reason"), ("reach_min_m", "reach_min_m"), ("reach_max_m", "reach_max_m"),
+                      ("target_com_distance_m", "target_com_distance_m"), ("reach_margin_m", "reach_margin_m")):
+        value = _diag_value(s["/diagnostics"], "controller", key)
+        if value is not None:
+            summary[name] = value if key == "reason" else float(value)
     collisions = _diag_value(s["/diagnostics"], "world", "collision_events")
     summary["collisions"] = int(collisions) if collisions is not None else None
     summary["final_tcp_error_m"] = final_tcp_error(s, scenario)

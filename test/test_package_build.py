@@ -75,7 +75,7 @@ def test_installed_tree_runs_from_its_own_share(workspace):
     out = subprocess.run([sys.executable, "-c", code], env=installed_env(ws), capture_output=True,
                          text=True, cwd=ws)
     assert out.stdout.strip() == str(ws / "install" / "procan_ros" / "share" / "procan_ros"), out.stderr
-    # a stub executable says what it is and fails, rather than pretending to be a node
-    stub = subprocess.run([str(lib / "controller")], env=installed_env(ws), capture_output=True,
-                          text=True, cwd=ws)
-    assert stub.returncode == 2 and "not implemented yet" in stub.stderr
+    # an installed node takes --ros-args and names a bad parameter (exit 2), as `ros2 run` would show
+    bad = subprocess.run([str(lib / "range_fusion"), "--ros-args", "-p", "hypotheses:=0"],
+                         env=installed_env(ws), capture_output=True, text=True, cwd=ws, timeout=60)
+    assert bad.returncode == 2 and "hypotheses" in bad.stderr, bad.stderr

@@ -9,7 +9,6 @@ import sys
 
 PENDING = {
     "detector": "YOLO-style CubeSat detector (issue: the detector)",
-    "controller": "GJM-based capture controller (issue: capture)",
 }
 
 
@@ -22,6 +21,3 @@ def _pending(name: str) -> int:
 def detector() -> int:
     return _pending("detector")
 
-
-def controller() -> int:
-    return _pending("controller")

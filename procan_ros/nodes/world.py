@@ -73,6 +73,9 @@ class WorldNode(Node):
         self.min_subscribers = int(declare(
             self, "startup.min_subscribers", 0,
             "before t = 0, wait until /joint_states has this many subscribers (the graph is up)"))
+        self.min_image_subscribers = int(declare(
+            self, "startup.min_image_subscribers", 0,
+            "before t = 0, wait until /camera/image_raw has this many subscribers (recorder, detector)"))
         self.wait_all_topics = bool(declare(
             self, "startup.wait_all_topics", False,
             "before t = 0, also wait until every topic the world publishes has a subscriber (a recorder)"))
@@ -256,7 +259,8 @@ class WorldNode(Node):
         return True
 
     def _graph_ready(self) -> bool:
-        if self.pub_joints.get_subscription_count() < self.min_subscribers:
+        if self.pub_joints.get_subscription_count() < self.min_subscribers \
+                or self.pub_image.get_subscription_count() < self.min_image_subscribers:
             return False
         outputs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_truth, self.pub_captured,
                    self.pub_image, self.pub_info, self.pub_range, self.pub_diag)

@@ -1,0 +1,207 @@
+"""``controller`` node: the hybrid capture state machine (:mod:`procan_ros.capture_phases`) on topics.
+
+Subscribes ``/joint_states`` and ``/base/odom`` (one control cycle per world period: the step runs
+when both of a stamp have arrived), ``/target/estimate`` (PoseWithCovarianceStamped in
+``base_link``, from ``range_fusion``), ``/target/status`` (DiagnosticStatus: TRACKING / LOST /
+NO_TRACK), ``/tool/captured``. Publishes ``/controller/commands`` (Float64MultiArray, j1..j6 rad/s,
+one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change),
+``/controller/phase`` (String, transient-local, on change) and ``/diagnostics`` (status
+``controller``: phase, reason, the reach bound of the scenario and the target's margin).
+
+Never reads ``/target/ground_truth``. An estimate with NaN values, a non-``base_link`` frame or
+a stamp in the future is dropped and counted (the core then holds or scans).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray, Header, String
+
+from procan_ros.capture_phases import CaptureController, ControlInput, TargetEstimate
+from procan_ros.controller_config import load_controller_config
+from procan_ros.nodes.node_runtime import ParameterError, declare, positive, run, seconds_from_stamp
+from procan_ros.robot_config import JOINT_NAMES, ConfigError, load_robot_config
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ORIENTATION_TRUSTED_RAD = math.radians(10.0)  # use the estimated cube attitude when its std is below this
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("controller")
+        preset = declare(self, "preset", "default", "gains preset of config/controller.yaml (default, study)")
+        config_file = declare(self, "config_file", "", "controller YAML (empty: the shipped config/controller.yaml)")
+        base_mass = declare(self, "base_mass", "heavy", "base mass: a preset of config/robot.yaml or kg")
+        self.diag_period = positive("diagnostics_period_s", declare(
+            self, "diagnostics_period_s", 1.0, "period of /diagnostics (s, wall)"))
+        robot = load_robot_config()
+        try:
+            cfg = load_controller_config(config_file or None, preset=preset or None)
+        except (ConfigError, OSError) as exc:
+            raise ParameterError("config_file" if config_file else "preset", str(exc)) from None
+        try:
+            mass = robot.base_mass(float(base_mass) if _is_number(base_mass) else base_mass)
+        except (ConfigError, ValueError) as exc:
+            raise ParameterError("base_mass", str(exc)) from None
+        t0 = time.monotonic()
+        self.core = CaptureController(robot, cfg, mass)
+        self.get_logger().info(
+            f"preset '{preset}', base {mass:g} kg; free-floating reach of |TCP - CoM| "
+            f"[{self.core.reach.r_min:.3f}, {self.core.reach.r_max:.3f}] m ({time.monotonic() - t0:.1f} s)")
+        self.joints: Optional[JointState] = None
+        self.odom: Optional[Odometry] = None
+        self.estimate: Optional[TargetEstimate] = None
+        self.tracking = False
+        self.captured = False
+        self.last_step_stamp: Optional[float] = None
+        self.phase: Optional[str] = None
+        self.tool_close: Optional[bool] = None
+        self.counts = {"estimates": 0, "estimates_rejected": 0, "joint_states_rejected": 0, "cycles": 0}
+        self.last_out = None
+        self.step_ms = []
+        self._last_warn = {}
+        self.pub_cmd = self.create_publisher(Float64MultiArray, "/controller/commands", RELIABLE)
+        self.pub_tool = self.create_publisher(Bool, "/tool/command", RELIABLE)
+        self.pub_phase = self.create_publisher(String, "/controller/phase", LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
+        self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
+        self.create_subscription(PoseWithCovarianceStamped, "/target/estimate", self._on_estimate, RELIABLE)
+        self.create_subscription(DiagnosticStatus, "/target/status", self._on_status, LATCHED)
+        self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
+        from rclpy.clock import Clock, ClockType
+        self.create_timer(self.diag_period, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._set_phase(self.core.phase.value, self.core.reason)
+
+    def _warn(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -1e9) > 2.0:
+            self.get_logger().warning(f"{text} ({self.counts.get(key, 0)} so far)")
+            self._last_warn[key] = now
+
+    # --- inputs -------------------------------------------------------------------------------
+    def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        p = msg.pose.pose.position
+        o = msg.pose.pose.orientation
+        cov = np.array(msg.pose.covariance, dtype=float).reshape(6, 6) if len(msg.pose.covariance) == 36 else None
+        pos = np.array([p.x, p.y, p.z])
+        stamp = seconds_from_stamp(msg.header.stamp)
+        if cov is None or msg.header.frame_id != "base_link" or not np.all(np.isfinite(pos)) \
+                or not np.all(np.isfinite(cov[:3, :3])) or (self.last_step_stamp is not None
+                                                           and stamp > self.last_step_stamp + 1.0):
+            self.counts["estimates_rejected"] += 1
+            self._warn("estimates_rejected", "/target/estimate dropped: needs finite values in base_link")
+            return
+        quat = np.array([o.x, o.y, o.z, o.w])
+        rot_std = np.sqrt(np.max(np.diag(cov[3:, 3:])))
+        orientation = quat if np.all(np.isfinite(quat)) and rot_std < ORIENTATION_TRUSTED_RAD else None
+        self.estimate = TargetEstimate(pos, cov[:3, :3], stamp, True, orientation)
+        self.counts["estimates"] += 1
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        self.tracking = msg.message == "TRACKING"
+
+    def _on_captured(self, msg: Bool) -> None:
+        self.captured = bool(msg.data)
+
+    def _on_joints(self, msg: JointState) -> None:
+        if list(msg.name) != list(JOINT_NAMES) or len(msg.position) != 6 or len(msg.velocity) != 6 \
+                or not all(math.isfinite(x) for x in list(msg.position) + list(msg.velocity)):
+            self.counts["joint_states_rejected"] += 1
+            self._warn("joint_states_rejected", "/joint_states dropped: expected finite j1..j6 positions and velocities")
+            return
+        self.joints = msg
+        self._maybe_step()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.odom = msg
+        self._maybe_step()
+
+    # --- cycle ----------------------------------------------------------------------------------
+    def _maybe_step(self) -> None:
+        if self.joints is None or self.odom is None:
+            return
+        t = seconds_from_stamp(self.joints.header.stamp)
+        if abs(seconds_from_stamp(self.odom.header.stamp) - t) > 1e-6 or t == self.last_step_stamp:
+            return
+        self.last_step_stamp = t
+        b = self.odom.pose.pose
+        est = self.estimate
+        if est is not None:
+            est = TargetEstimate(est.position, est.covariance, est.stamp, self.tracking, est.orientation)
+        inp = ControlInput(
+            time=t, joint_position=np.array(self.joints.position), joint_velocity=np.array(self.joints.velocity),
+            base_position=np.array([b.position.x, b.position.y, b.position.z]),
+            base_quaternion=np.array([b.orientation.x, b.orientation.y, b.orientation.z, b.orientation.w]),
+            estimate=est, captured=self.captured)
+        t0 = time.monotonic()
+        out = self.core.step(inp)
+        self.step_ms.append(1e3 * (time.monotonic() - t0))
+        del self.step_ms[:-500]
+        self.last_out = out
+        self.counts["cycles"] += 1
+        self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in out.rates]))
+        if out.tool_close != self.tool_close:
+            self.tool_close = out.tool_close
+            self.pub_tool.publish(Bool(data=bool(out.tool_close)))
+        self._set_phase(out.phase, out.reason, t)
+
+    def _set_phase(self, phase: str, reason: str, t: float = 0.0) -> None:
+        if phase != self.phase:
+            self.phase = phase
+            self.pub_phase.publish(String(data=phase))
+            log = self.get_logger().warning if phase == "ABORT" else self.get_logger().info
+            log(f"t={t:.2f} s phase {phase}: {reason}")
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        core = self.core
+        reach = core.reach
+        values = dict(self.counts)
+        values.update(phase=self.phase, reason=core.reason, reach_min_m=round(reach.r_min, 4),
+                      reach_max_m=round(reach.r_max, 4), capture_attempts=core.attempts)
+        if core.com_world is not None and core.target_world is not None:
+            d = float(np.linalg.norm(core.target_world - core.com_world))
+            values.update(target_com_distance_m=round(d, 4),
+                          reach_margin_m=round(min(d - reach.r_min, reach.r_max - d), 4))
+        if self.step_ms:
+            values.update(step_median_ms=round(float(np.median(self.step_ms)), 2),
+                          step_max_ms=round(float(np.max(self.step_ms)), 1))
+        level = DiagnosticStatus.ERROR if self.phase == "ABORT" else DiagnosticStatus.OK
+        status = DiagnosticStatus(level=level, name="controller", hardware_id="procan", message=str(self.phase))
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self.pub_diag.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()), status=[status]))
+
+    def stop(self) -> None:
+        """On shutdown: a last zero-rate command (the servo driver then holds)."""
+        self.pub_cmd.publish(Float64MultiArray(data=[0.0] * 6))
+        self._publish_diagnostics()
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def main(args=None) -> int:
+    return run(ControllerNode, args, on_shutdown=lambda node: node.stop())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

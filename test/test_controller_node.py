@@ -1,0 +1,103 @@
+"""The ``controller`` node on topics: one command per control cycle (cycles fed lock-step style,
+as the world does in lock-step runs: planning may block a cycle for seconds), phases on a
+latched topic, bad estimates dropped and counted, bad parameters named at start-up."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header, String
+
+from procan_ros.nodes.node_runtime import stamp_from_seconds
+from procan_ros.robot_config import JOINT_NAMES, load_robot_config
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def test_bad_preset_is_named(ros_environment):
+    out = subprocess.run([sys.executable, "-m", "procan_ros.nodes.controller", "--ros-args", "-p", "preset:=fast"],
+                         env=ros_environment, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "preset" in out.stderr, out.stderr
+
+
+def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment):
+    proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.controller"], env=ros_environment,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("controller_probe", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    commands, phases, counts = [], [], {}
+    node.create_subscription(Float64MultiArray, "/controller/commands", lambda m: commands.append(list(m.data)), RELIABLE)
+    node.create_subscription(String, "/controller/phase", lambda m: phases.append(m.data), LATCHED)
+
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name == "controller":
+                counts.update({kv.key: kv.value for kv in s.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE)
+    pub_js = node.create_publisher(JointState, "/joint_states", RELIABLE)
+    pub_od = node.create_publisher(Odometry, "/base/odom", RELIABLE)
+    pub_est = node.create_publisher(PoseWithCovarianceStamped, "/target/estimate", RELIABLE)
+    pub_status = node.create_publisher(DiagnosticStatus, "/target/status", LATCHED)
+    stowed = load_robot_config().pose("stowed")
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+
+    try:
+        deadline = time.monotonic() + 60
+        while (pub_js.get_subscription_count() == 0 or pub_est.get_subscription_count() == 0) \
+                and time.monotonic() < deadline:
+            spin(0.1)
+        pub_status.publish(DiagnosticStatus(name="range_fusion/track", message="TRACKING"))
+        n = 25
+        for k in range(n):
+            stamp = stamp_from_seconds(0.02 * k)
+            pub_js.publish(JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
+                                      position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6))
+            od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
+            od.pose.pose.orientation.w = 1.0
+            pub_od.publish(od)
+            est = PoseWithCovarianceStamped(header=Header(stamp=stamp, frame_id="base_link"))
+            est.pose.pose.position.x, est.pose.pose.position.z = 0.3, 0.4
+            est.pose.pose.orientation.w = 1.0
+            cov = np.eye(6) * 1e-6
+            cov[3:, 3:] = np.eye(3) * 1e6
+            est.pose.covariance = cov.ravel().tolist()
+            if k == 5:
+                est.pose.pose.position.y = float("nan")  # dropped, counted
+            if k == 6:
+                est.header.frame_id = "world"  # wrong frame: dropped, counted
+            pub_est.publish(est)
+            end = time.monotonic() + 30  # lock-step style: the next cycle after this one's command
+            while len(commands) < k + 1 and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.01)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2):
+            spin(0.1)
+        assert proc.poll() is None, "controller died"
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(2)
+        out = proc.communicate(timeout=30)[0]
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, out
+    assert len(commands) >= n and all(len(c) == 6 and all(np.isfinite(c)) for c in commands[:n])
+    assert phases and phases[0] == "SCAN"
+    assert counts["estimates_rejected"] == "2", counts
+    assert float(counts["reach_max_m"]) > 0.5
+    assert "reach" in out
