@@ -151,7 +151,7 @@ def main() -> None:
         cells = [world_errors(sw, mode) for sw in sweeps] + [synthetic_errors(s, mode) for s in seeds]
         print(f"{mode:12s} | " + " | ".join(f"{1e3 * r:5.1f} / {h:.2f} / {n}" for r, h, n in cells))
     times = update_times(sweeps[0])
-    print(f"\nEstimator update time (1024 hypotheses, this CPU): "
+    print("\nEstimator update time (1024 hypotheses, this CPU): "
           + ", ".join(f"{k} median {a:.2f} ms p95 {b:.2f} ms" for k, (a, b) in times.items()))
     if not args.quick:
         med, p95, n = node_latency()

@@ -282,7 +282,8 @@ class TargetTracker:
     edge_m: float = EDGE_M
     accel_std: float = 0.0002        # process noise: white acceleration (m/s²); a free CubeSat only drifts
     gate_prob: float = 0.999         # χ² gate of a detection (on the best hypothesis)
-    lost_timeout: float = 2.0        # s without an accepted detection
+    lost_timeout: float = 2.0        # s without an accepted detection (or a laser reading on the cube)
+    laser_keeps_track: bool = True   # a laser reading explained by the cube (P > 0.9) keeps the track alive
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
     hypotheses: int = 1024           # orientation hypotheses kept while tracking
@@ -357,6 +358,10 @@ class TargetTracker:
                 self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
             if info.laser_on_target is not None and info.laser_on_target > 0.5:
                 self.laser_used += 1
+                if obs.detection is None and self.laser_keeps_track and info.laser_on_target > 0.9:
+                    # close in, the cube overfills the image and the detector loses it; a reading
+                    # the filter explains by the cube still shows it is there
+                    self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
         else:
             self.rejected += 1
         return info.accepted

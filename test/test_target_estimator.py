@@ -221,3 +221,18 @@ def test_nan_and_cut_boxes_are_rejected():
     assert not tracker.add(Observation(0.0, K, cam, cut))
     assert tracker.state is None
     assert not tracker.add(Observation(0.0, K, cam, None, cam, 0.3))  # laser alone cannot start a track
+
+
+@pytest.mark.parametrize("keeps", [True, False])
+def test_laser_on_the_cube_keeps_the_track_when_the_detector_loses_it(keeps):
+    data = sweep(np.random.default_rng(9), n=80)
+    obs = observations(data)
+    tracker = TargetTracker(lost_timeout=1.0, laser_keeps_track=keeps)
+    for o in obs[:30]:
+        tracker.add(o)
+    for o in obs[30:]:  # close in: no boxes any more, the laser still on the cube
+        tracker.add(Observation(o.stamp, K, o.camera, None, o.laser, o.laser_range))
+    t_end = obs[-1].stamp
+    assert tracker.tracking(t_end) == keeps
+    if keeps:
+        assert np.linalg.norm(tracker.published().position - data[-1][1]) < 0.005

@@ -163,8 +163,11 @@ class ControllerNode(Node):
         if phase != self.phase:
             self.phase = phase
             self.pub_phase.publish(String(data=phase))
-            log = self.get_logger().warning if phase == "ABORT" else self.get_logger().info
-            log(f"t={t:.2f} s phase {phase}: {reason}")
+            text = f"t={t:.2f} s phase {phase}: {reason}"
+            if phase == "ABORT":
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:

@@ -4,7 +4,8 @@ Subscribes ``/detector/detections`` (PointCloud2 table, :mod:`procan_ros.detecti
 ``/camera/camera_info``, ``/laser/range`` (sensor-data QoS), ``/joint_states`` and ``/base/odom``
 (the camera and laser poses at each measurement's stamp: :mod:`procan_ros.sensor_poses`).
 Publishes ``/target/estimate`` (geometry_msgs/PoseWithCovarianceStamped, frame ``base_link`` at the
-measurement's stamp; position = the CubeSat centre, covariance of the position in m²;
+measurement's stamp, after each accepted detection and each laser reading the filter explains by
+the cube — close in, the cube overfills the image and only the laser sees it; position = the CubeSat centre, covariance of the position in m²;
 orientation = the cube's attitude, one of its 24 symmetric equivalents (the one nearest the
 filter's best hypothesis), with its covariance in rad² about the frame's axes — large while
 the attitude is still ambiguous), ``/target/estimate_world`` (the same in ``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
@@ -66,6 +67,7 @@ class RangeFusionNode(Node):
         self.tracker = TargetTracker(
             model=model, hypotheses=hyp,
             lost_timeout=positive("lost_timeout_s", p("lost_timeout_s", 2.0, "track lost after this long without a detection (s)")),
+            laser_keeps_track=bool(p("laser_keeps_track", True, "a laser reading on the cube also keeps the track alive")),
             history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
             accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
             initial_velocity_std=positive("initial_velocity_std_m_s", p(
@@ -94,8 +96,10 @@ class RangeFusionNode(Node):
         self.create_subscription(PointCloud2, "/detector/detections", self._on_detections, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, qos_profile_sensor_data)
         self.create_subscription(Range, "/laser/range", self._on_range, qos_profile_sensor_data)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
-        self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
+        # deep queues: a slow filter update must not lose robot state (a gap makes measurements stale)
+        state_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, state_qos)
+        self.create_subscription(Odometry, "/base/odom", self._on_odom, state_qos)
         # wall-clock timers: they also run before /clock starts and while the sim is paused
         from rclpy.clock import Clock, ClockType
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -206,7 +210,9 @@ class RangeFusionNode(Node):
         else:
             obs = Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
         accepted = self.tracker.add(obs)
-        if accepted and kind == "detection":
+        info = self.tracker.last_info
+        on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
+        if accepted and (kind == "detection" or on_cube) and self.tracker.tracking(t):
             self._publish_estimate(t)
             self.latency_s.append(time.monotonic() - received)
             del self.latency_s[:-200]
