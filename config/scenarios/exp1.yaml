@@ -13,3 +13,14 @@ study:
   outcome: "reached, TCP 11.03 cm short (J2 at its limit)"
   captured: false
   time_s: 55.3
+  # per-experiment means and maxima of the most varying quantity (PROCAN.md §7)
+  torque_mean_nm: 0.004
+  torque_max_nm: 0.055
+  torque_joint: j2
+  base_displacement_mean_m: 0.071
+  base_displacement_max_m: 0.0975
+  base_displacement_axis: z
+  attitude_mean_rad: 0.237
+  attitude_max_rad: 1.202
+  attitude_axis: beta
+  consumption_mah: 298

@@ -13,3 +13,14 @@ study:
   outcome: "captured, CubeSat at the TCP"
   captured: true
   time_s: 43.3
+  # per-experiment means and maxima of the most varying quantity (PROCAN.md §7)
+  torque_mean_nm: 0.005
+  torque_max_nm: 0.083
+  torque_joint: j2
+  base_displacement_mean_m: 0.042
+  base_displacement_max_m: 0.052
+  base_displacement_axis: z
+  attitude_mean_rad: 0.161
+  attitude_max_rad: 0.535
+  attitude_axis: beta
+  consumption_mah: 234

@@ -13,3 +13,14 @@ study:
   outcome: "captured (J1 starts at 3.14 rad)"
   captured: true
   time_s: 53.9
+  # per-experiment means and maxima of the most varying quantity (PROCAN.md §7)
+  torque_mean_nm: 0.005
+  torque_max_nm: 0.068
+  torque_joint: j2
+  base_displacement_mean_m: 0.045
+  base_displacement_max_m: 0.0477
+  base_displacement_axis: z
+  attitude_mean_rad: 0.303
+  attitude_max_rad: 0.308
+  attitude_axis: gamma
+  consumption_mah: 291

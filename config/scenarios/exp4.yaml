@@ -13,3 +13,14 @@ study:
   outcome: "failed: collisions, then out of reach (closest 17.42 cm)"
   captured: false
   time_s: 141.9
+  # per-experiment means and maxima of the most varying quantity (PROCAN.md §7)
+  torque_mean_nm: 0.008
+  torque_max_nm: 0.027
+  torque_joint: j1
+  base_displacement_mean_m: 0.043
+  base_displacement_max_m: 0.0512
+  base_displacement_axis: z
+  attitude_mean_rad: 0.437
+  attitude_max_rad: 0.784
+  attitude_axis: alpha
+  consumption_mah: 765

@@ -13,3 +13,14 @@ study:
   outcome: "captured"
   captured: true
   time_s: 59.0
+  # per-experiment means and maxima of the most varying quantity (PROCAN.md §7)
+  torque_mean_nm: 0.011
+  torque_max_nm: 0.036
+  torque_joint: j1
+  base_displacement_mean_m: 0.042
+  base_displacement_max_m: 0.048
+  base_displacement_axis: z
+  attitude_mean_rad: 0.174
+  attitude_max_rad: 0.551
+  attitude_axis: alpha
+  consumption_mah: 318

@@ -1,0 +1,110 @@
+"""``procan experiments``: run the study's scenarios with the whole graph and write a table of our
+figures beside the study's (PROCAN.md §7).
+
+Each scenario is one ``procan run`` (:class:`procan_ros.graph_runner.GraphRunner`, commander
+``controller``, lock-step by default) into ``<out>/<scenario>/`` (bag, summary.json, plots);
+the table goes to ``<out>/experiments.md`` and ``<out>/experiments.json``.
+
+Figures (ours from each run's summary; the study's from the scenario's ``study:`` section):
+time to capture (s, sim), max joint torque and its joint (N·m), max base displacement (cm) and
+axis, max base attitude (rad) and its Euler axis (α, β, γ about the inertial X, Y, Z), energy
+(mAh and J), outcome; plus the free-floating reach bound's margin (m, > 0 inside).
+"""
+from __future__ import annotations
+
+import json
+from datetime import datetime
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+from procan_ros.graph_runner import GraphRunner, RunError, RunOptions
+from procan_ros.scenario import load_scenario
+
+STUDY_SCENARIOS = ("exp1", "exp2", "exp2_1", "exp3", "exp4", "exp5", "exp5_1")
+AXIS_NAMES = {"alpha": "α", "beta": "β", "gamma": "γ"}
+
+
+def _max_item(d: Optional[Dict[str, float]]):
+    if not d:
+        return None, None
+    key = max(d, key=lambda k: abs(d[k]))
+    return key, float(d[key])
+
+
+def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
+    """One table row (plain numbers) from a run summary and the scenario's study figures."""
+    joint, torque = _max_item(summary.get("joint_torque_max_nm"))
+    axis, attitude = _max_item(summary.get("base_attitude_max_rad"))
+    disp_axis, _ = _max_item(summary.get("base_displacement_max_axis_m"))
+    captured = bool(summary.get("captured"))
+    final = summary.get("final_phase")
+    outcome = "captured" if captured else f"not captured ({final or 'no phase'})"
+    if summary.get("final_reason") and not captured:
+        outcome += f": {summary['final_reason']}"
+    if summary.get("error"):
+        outcome += f" [run error: {summary['error'].splitlines()[0]}]"
+    return {
+        "scenario": name,
+        "captured": captured,
+        "time_to_capture_s": summary.get("time_to_capture_s"),
+        "torque_max_nm": torque, "torque_joint": joint,
+        "base_displacement_max_m": summary.get("base_displacement_max_m"), "base_displacement_axis": disp_axis,
+        "attitude_max_rad": attitude, "attitude_axis": axis,
+        "energy_mah": summary.get("energy_mah"), "energy_j": summary.get("energy_j"),
+        "reach_margin_m": summary.get("reach_margin_m"),
+        "final_tcp_error_m": summary.get("final_tcp_error_m"),
+        "outcome": outcome,
+        "study": study,
+    }
+
+
+def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
+    return "—" if value is None else f"{value * scale:{fmt}}{suffix}"
+
+
+def markdown_table(rows: Sequence[Dict]) -> str:
+    """Ours beside the study's, one scenario per row pair."""
+    head = ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
+            "| max attitude (rad, axis) | energy | reach margin (m) |\n|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for r in rows:
+        s = r["study"] or {}
+        ax = AXIS_NAMES.get(r["attitude_axis"], r["attitude_axis"] or "")
+        lines.append(
+            f"| {r['scenario']} | ours | {r['outcome']} | {_f(r['time_to_capture_s'], '.1f')} "
+            f"| {_f(r['torque_max_nm'], '.3f')} {r['torque_joint'] or ''} "
+            f"| {_f(r['base_displacement_max_m'], '.2f', 100)} {(r['base_displacement_axis'] or '').upper()} "
+            f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
+            f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
+            f"| {_f(r['reach_margin_m'], '+.3f')} |")
+        sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
+        lines.append(
+            f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
+            f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''} "
+            f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()} "
+            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} "
+            f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | |")
+    return head + "\n".join(lines) + "\n"
+
+
+def run_experiments(names: Sequence[str] = STUDY_SCENARIOS, out: Optional[Path] = None,
+                    lockstep: bool = True, preset: str = "default", time_limit: Optional[float] = None,
+                    image_rate: float = 1.0, progress: Optional[bool] = None) -> List[Dict]:
+    out = Path(out) if out else Path("runs") / f"experiments-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name in names:
+        scenario = load_scenario(name)
+        opts = RunOptions(commander="controller", lockstep=lockstep, time_limit_s=time_limit,
+                          image_max_rate_hz=image_rate, overrides={"controller": {"preset": preset}},
+                          progress=progress)
+        runner = GraphRunner(scenario, out / name, opts)
+        try:
+            summary = runner.run()
+        except RunError:
+            summary = json.loads((out / name / "summary.json").read_text())
+        rows.append(row_from_summary(name, summary, scenario.study))
+        print(f"{name}: {rows[-1]['outcome']}, time to capture {rows[-1]['time_to_capture_s']}")
+    (out / "experiments.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out / "experiments.md").write_text(markdown_table(rows))
+    return rows

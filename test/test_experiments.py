@@ -1,0 +1,26 @@
+"""The experiments table: our figures beside the study's."""
+from procan_ros.experiments import markdown_table, row_from_summary
+from procan_ros.scenario import load_scenario
+
+
+def test_table_puts_our_figures_beside_the_study():
+    summary = {"captured": True, "time_to_capture_s": 11.4, "final_phase": "DONE",
+               "joint_torque_max_nm": {"j1": 0.2, "j2": -3.2, "j3": 0.1},
+               "base_attitude_max_rad": {"alpha": 0.05, "beta": 0.36, "gamma": 0.07},
+               "base_displacement_max_m": 0.0032, "base_displacement_max_axis_m": {"x": 0.001, "y": 0.0, "z": 0.003},
+               "energy_mah": 2.5, "energy_j": 66.0, "reach_margin_m": 0.179}
+    study = load_scenario("exp2_1").study
+    row = row_from_summary("exp2_1", summary, study)
+    assert row["torque_joint"] == "j2" and row["torque_max_nm"] == -3.2
+    assert row["attitude_axis"] == "beta" and row["base_displacement_axis"] == "z"
+    table = markdown_table([row])
+    ours, theirs = table.strip().splitlines()[2:4]
+    assert "| exp2_1 | ours | captured | 11.4 |" in ours and "0.360 β" in ours and "+0.179" in ours
+    assert "| study | captured, CubeSat at the TCP | 43.3 |" in theirs and "0.535 β" in theirs and "234 mAh" in theirs
+
+
+def test_a_failed_run_says_why():
+    row = row_from_summary("exp4", {"captured": False, "final_phase": "ABORT", "final_reason": "no feasible approach"},
+                           load_scenario("exp4").study)
+    assert row["outcome"] == "not captured (ABORT): no feasible approach"
+    assert "—" in markdown_table([row])
