@@ -71,6 +71,7 @@ common:
     speed_fraction: 0.95
     cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint
     replan_shift_m: 0.02            # the target estimate moved this far (world): plan again
+    replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
     arrive_position_m: 0.02         # pre-capture reached (or the plan's joints reached): hand over to SERVO

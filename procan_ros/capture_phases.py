@@ -604,13 +604,17 @@ class CaptureController:
         if reason is not None:
             self._enter(Phase.ABORT, now, reason)
             return np.zeros(N_JOINTS), {}
-        if self.plan_target is not None and \
-                np.linalg.norm(target - self.plan_target) > ap.replan_shift_m:
-            plan = self.make_plan(target, inp)       # the target moved: plan again
-            if plan is None:
-                self._enter(Phase.ABORT, now, "no feasible approach after the target moved")
+        shift = np.linalg.norm(target - self.plan_target) if self.plan_target is not None else 0.0
+        if shift > ap.replan_shift_m:
+            plan = self.make_plan(target, inp)       # the target moved (or its estimate converged): plan again
+            if plan is None and shift > ap.replan_abort_shift_m:
+                self._enter(Phase.ABORT, now, f"no feasible approach after the target moved {shift * 100:.1f} cm")
                 return np.zeros(N_JOINTS), {}
-            self.plan, self.plan_target = plan, target.copy()
+            if plan is None:  # a small shift: the old plan still ends near it, SERVO corrects the rest
+                self.events.append((now, self.phase.value, f"re-plan for a {shift * 100:.1f} cm shift failed: keeping the plan"))
+            else:
+                self.plan = plan
+            self.plan_target = target.copy()
         a = self.plan.direction
         pre_w = target - ap.standoff_m * a
         tcp, trot = rmrc.tcp_pose(self.model, self.data, q)

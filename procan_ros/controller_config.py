@@ -96,6 +96,7 @@ class ApproachSettings:
     blind_s: float
     cruise_fraction: float
     replan_shift_m: float
+    replan_abort_shift_m: float
     predict_step_s: float
     predict_iterations: int
     clearance_m: float

@@ -102,8 +102,9 @@ def run(make_node: Callable[[], Node], args=None, loop: Optional[Callable[[Node]
     return when ``rclpy.ok()`` turns false). ``on_shutdown`` may still publish (context valid)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     # SIGINT and SIGTERM stop the node (a shell may have started us with SIGINT ignored)
-    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    previous_int = signal.signal(signal.SIGINT, _raise_interrupt)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    _STOP["requested"] = False
     node = None
     code = 0
     try:
@@ -116,6 +117,10 @@ def run(make_node: Callable[[], Node], args=None, loop: Optional[Callable[[Node]
                 rclpy.spin_once(node, timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
+    except RuntimeError:
+        # a signal that lands inside rclpy's C++ take() surfaces as a RuntimeError: a stop, not a crash
+        if not _STOP["requested"]:
+            raise
     except ParameterError as exc:
         print(f"[ERROR] {exc}", file=sys.stderr)
         code = 2
@@ -142,5 +147,9 @@ def check_overrides(node: Node) -> None:
         raise ParameterError(f"unknown parameter(s) for node '{node.get_name()}': {', '.join(unknown)}")
 
 
+_STOP = {"requested": False}
+
+
 def _raise_interrupt(*_):
+    _STOP["requested"] = True
     raise KeyboardInterrupt
