@@ -5,6 +5,7 @@ physics:
   real_time_factor: 1.0           # 0 = as fast as possible
   lockstep: false                 # advance a control period only after its servo pulses arrived
   lockstep_timeout_s: 5.0         # wall time to wait for a period's pulses before stepping anyway
+  lockstep_perception: false      # lock-step also waits, after each camera frame, until range_fusion has processed it
 camera:
   rate_hz: 15.0
   width: 853

@@ -77,6 +77,8 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
         world.update({"startup.min_image_subscribers": 2, "startup.timeout_s": 90.0})
     if opts.lockstep:
         world["physics.lockstep"] = True
+        if perception:  # also wait for each camera frame to be processed: a fixed perception latency
+            world["physics.lockstep_perception"] = True
     if opts.real_time_factor is not None:
         world["physics.real_time_factor"] = float(opts.real_time_factor)
     recorder = {"output": str(run_dir / "bag"), "image_max_rate_hz": float(opts.image_max_rate_hz)}

@@ -295,7 +295,7 @@ class TargetTracker:
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
-    max_gated_in_a_row: int = 5      # this many detections gated out in a row: the track is wrong, restart
+    max_gated_in_a_row: int = 10     # this many detections gated out in a row: the track is wrong, restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     orientation_floor_rad: float = 0.02  # the same for the orientation (std, rad)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform

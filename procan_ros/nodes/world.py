@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Optional
 
 import numpy as np
 import pybullet
@@ -53,6 +54,10 @@ def _set_leaf(tree: dict, dotted: str, value) -> None:
     tree[leaf] = value
 
 
+LATCHED_STATUS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 class WorldNode(Node):
     def __init__(self):
         super().__init__("world")
@@ -87,6 +92,9 @@ class WorldNode(Node):
         self.rtf = float(w["physics"]["real_time_factor"])
         self.lockstep = bool(w["physics"]["lockstep"])
         self.lockstep_timeout = float(w["physics"]["lockstep_timeout_s"])
+        self.lockstep_perception = self.lockstep and bool(w["physics"]["lockstep_perception"])
+        self.image_published: Optional[float] = None  # stamp of the last frame (s)
+        self.image_acked = -1.0                        # newest frame range_fusion has processed (s)
         self.camera_period = 1.0 / float(w["camera"]["rate_hz"])
         self.laser_period = 1.0 / float(w["laser"]["rate_hz"])
         self.frame_drop = float(w["camera"]["frame_drop_prob"])
@@ -110,6 +118,8 @@ class WorldNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
         self.create_subscription(Float64MultiArray, "/servo/pulse_us", self._on_pulses, RELIABLE)
         self.create_subscription(Bool, "/tool/command", self._on_tool, RELIABLE)
+        if self.lockstep_perception:
+            self.create_subscription(DiagnosticStatus, "/target/status", self._on_perception_ack, LATCHED_STATUS)
         self._captured_state = None
         self.get_logger().info(
             f"scenario {scenario.name}: base {scenario.base_mass:g} kg, target at "
@@ -122,6 +132,24 @@ class WorldNode(Node):
         if now - self._last_warn > 2.0:
             self.get_logger().warning(text)
             self._last_warn = now
+
+    def _on_perception_ack(self, msg: DiagnosticStatus) -> None:
+        for kv in msg.values:
+            if kv.key == "image_stamp" and kv.value:
+                self.image_acked = max(self.image_acked, float(kv.value))
+
+    def wait_for_perception(self) -> bool:
+        """Lock-step with perception: after a camera frame, wait until range_fusion reports it
+        processed (its /target/status ``image_stamp``), so the next control cycle always sees the
+        estimate of the frame before it: a fixed one-period latency instead of a race."""
+        if self.image_published is None or self.image_acked >= self.image_published - 1e-9:
+            return True
+        deadline = time.monotonic() + self.lockstep_timeout
+        while rclpy.ok() and self.image_acked < self.image_published - 1e-9:
+            if time.monotonic() > deadline:
+                return False
+            rclpy.spin_once(self, timeout_sec=0.002)
+        return True
 
     def _on_pulses(self, msg: Float64MultiArray) -> None:
         self.counts["pulse_messages"] += 1
@@ -214,6 +242,7 @@ class WorldNode(Node):
         self.pub_image.publish(img)
         self.pub_info.publish(info)
         self.counts["camera_frames"] += 1
+        self.image_published = stamp.sec + stamp.nanosec * 1e-9
 
     def publish_diagnostics(self, stamp) -> None:
         w = self.world
@@ -301,6 +330,10 @@ class WorldNode(Node):
                     self.counts["lockstep_timeouts"] += 1
                     self._warn(f"lock-step: no /servo/pulse_us within {self.lockstep_timeout:g} s "
                                f"({self.counts['lockstep_timeouts']} timeouts), stepping with held pulses")
+                if self.lockstep_perception and not self.wait_for_perception():
+                    self.counts["lockstep_timeouts"] += 1
+                    self._warn(f"lock-step: range_fusion did not report frame {self.image_published:.3f} s "
+                               f"within {self.lockstep_timeout:g} s ({self.counts['lockstep_timeouts']} timeouts)")
             else:
                 self.spin_pending()
                 if self.rtf > 0:
