@@ -71,6 +71,22 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         vel = np.array([m.velocity for _, m in joints])
         summary["joint_torque_max_nm"] = dict(zip(JOINT_NAMES, np.abs(eff).max(axis=0).tolist()))
         summary["joint_speed_max_rad_s"] = dict(zip(JOINT_NAMES, np.abs(vel).max(axis=0).tolist()))
+        # the servos chase 15 mrad PWM steps: instantaneous peaks exceed the mean rate; the
+        # 100 ms mean is what the limits ω / ω40 are about
+        t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in joints])  # stamps, not receive times
+        pos = np.array([m.position for _, m in joints])
+        order = np.argsort(t, kind="stable")
+        t, pos = t[order], pos[order]
+        keep = np.concatenate([[True], np.diff(t) > 0])  # t = 0 is offered again until the loop closes
+        t, pos = t[keep], pos[keep]
+        held_from = captured_times[0] if captured_times else None
+        mean_rate = _windowed_rate(t, pos, 0.1)
+        if mean_rate is not None:
+            rate, t_mid = mean_rate
+            summary["joint_speed_max_100ms_rad_s"] = dict(zip(JOINT_NAMES, rate.max(axis=0).tolist()))
+            if held_from is not None and np.any(t_mid >= held_from):
+                summary["joint_speed_max_100ms_payload_rad_s"] = dict(
+                    zip(JOINT_NAMES, rate[t_mid >= held_from].max(axis=0).tolist()))
     battery = s["/power/battery"]
     if battery:
         last = battery[-1][1]
@@ -93,6 +109,17 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
     summary["wall_time_s"] = None if wall_time_s is None else round(wall_time_s, 2)
     summary["messages"] = {t: len(v) for t, v in s.items()}
     return summary
+
+
+def _windowed_rate(t: np.ndarray, pos: np.ndarray, window: float):
+    """|Δθ| / Δt over ``window`` s (rad/s), per joint, and the windows' mid times."""
+    if len(t) < 2 or t[-1] - t[0] < window:
+        return None
+    j = np.searchsorted(t, t + window)
+    ok = j < len(t)
+    i, j = np.nonzero(ok)[0], j[ok]
+    rate = np.abs(pos[j] - pos[i]) / (t[j] - t[i])[:, None]
+    return rate, 0.5 * (t[i] + t[j])
 
 
 def final_tcp_error(series, scenario) -> Optional[float]:
