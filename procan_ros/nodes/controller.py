@@ -76,11 +76,13 @@ class ControllerNode(Node):
         self.pub_tool = self.create_publisher(Bool, "/tool/command", RELIABLE)
         self.pub_phase = self.create_publisher(String, "/controller/phase", LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
-        self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
+        # estimate, status and tool first: when they are ready together with a joint state, the
+        # executor takes them in this order, so a cycle sees everything that came before it
         self.create_subscription(PoseWithCovarianceStamped, "/target/estimate", self._on_estimate, RELIABLE)
         self.create_subscription(DiagnosticStatus, "/target/status", self._on_status, LATCHED)
         self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
+        self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
         from rclpy.clock import Clock, ClockType
         self.create_timer(self.diag_period, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))

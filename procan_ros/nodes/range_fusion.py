@@ -9,8 +9,8 @@ the cube — close in, the cube overfills the image and only the laser sees it; 
 orientation = the cube's attitude, one of its 24 symmetric equivalents (the one nearest the
 filter's best hypothesis), with its covariance in rad² about the frame's axes — large while
 the attitude is still ambiguous), ``/target/estimate_world`` (the same in ``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
-NO_TRACK, values ``stamp`` (last sighting), ``image_stamp`` (newest camera frame whose detections
-are done with: lock-step runs wait for it), ``laser_on_target``, ``orientation_ess``;
+NO_TRACK, values ``stamp`` (last sighting), ``image_stamp`` / ``laser_stamp`` (newest camera frame /
+laser reading done with: lock-step runs wait for them), ``laser_on_target``, ``orientation_ess``;
 transient-local, after every measurement and at 2 Hz) and ``/diagnostics``. The filter is :class:`procan_ros.target_estimator.TargetTracker`.
 
 Bad input is dropped and counted (warnings throttled to one per 2 s): detections before any
@@ -83,6 +83,7 @@ class RangeFusionNode(Node):
         self.max_wait = positive("max_wait_s", p("max_wait_s", 0.5, "how long (stamp time) a measurement waits for its robot state (s)"))
         self.intrinsics: Optional[Intrinsics] = None
         self.image_stamp = -1.0  # newest camera frame whose detections are done with (s)
+        self.laser_stamp = -1.0  # newest laser reading done with (s)
         self.pending: List[tuple] = []
         self.counts = {k: 0 for k in ("detections", "no_detection", "detections_before_camera_info",
                                       "detections_malformed", "laser_readings", "laser_dropouts",
@@ -134,37 +135,39 @@ class RangeFusionNode(Node):
         t = seconds_from_stamp(msg.header.stamp)
         if self.intrinsics is None:
             self._count("detections_before_camera_info", "detections dropped: no /camera/camera_info yet")
-            return self._ack(t)
+            return self._ack(image_stamp=t)
         try:
             boxes = [b for b in msg_to_boxes(msg) if b.score >= self.min_score]
         except ValueError as exc:
             self._count("detections_malformed", f"/detector/detections dropped: {exc}")
-            return self._ack(t)
+            return self._ack(image_stamp=t)
         if not boxes:
             self.counts["no_detection"] += 1
-            return self._ack(t)
+            return self._ack(image_stamp=t)
         best = max(boxes, key=lambda b: b.score)
         det = Detection(t, best.u_min, best.v_min, best.u_max, best.v_max, best.score)
         self._queue(("detection", t, det, time.monotonic()))
 
-    def _ack(self, image_stamp: float) -> None:
-        """A camera frame is done with (used, or dropped): say so on /target/status (lock-step
-        runs wait for it)."""
+    def _ack(self, image_stamp: float = -1.0, laser_stamp: float = -1.0) -> None:
+        """A camera frame or laser reading is done with (used, or dropped): say so on
+        /target/status (lock-step runs wait for it)."""
         self.image_stamp = max(self.image_stamp, image_stamp)
+        self.laser_stamp = max(self.laser_stamp, laser_stamp)
         self._publish_status()
 
     def _on_range(self, msg: Range) -> None:
         self.counts["laser_readings"] += 1
         r = float(msg.range)
+        t = seconds_from_stamp(msg.header.stamp)
         if math.isnan(r):
             self.counts["laser_dropouts"] += 1
-            return
+            return self._ack(laser_stamp=t)
         if not (math.isinf(r) and r > 0) and not (msg.min_range <= r <= msg.max_range):
             self._count("laser_out_of_range", f"/laser/range reading {r!r} outside "
                         f"[{msg.min_range}, {msg.max_range}] dropped")
-            return
+            return self._ack(laser_stamp=t)
         self.tracker.model.laser_max_range = float(msg.max_range) or self.tracker.model.laser_max_range
-        self._queue(("laser", seconds_from_stamp(msg.header.stamp), r, time.monotonic()))
+        self._queue(("laser", t, r, time.monotonic()))
 
     def _on_joints(self, msg: JointState) -> None:
         try:
@@ -199,15 +202,13 @@ class RangeFusionNode(Node):
             if status == "pending":
                 if newest is not None and newest - t > self.max_wait:
                     self._count("stale_state", "measurement dropped: no robot state for its stamp")
-                    if item[0] == "detection":
-                        self._ack(t)
+                    self._ack(**{("image_stamp" if item[0] == "detection" else "laser_stamp"): t})
                 else:
                     keep.append(item)
                 continue
             if status == "stale":
                 self._count("stale_state", "measurement dropped: robot state around its stamp is missing or too old")
-                if item[0] == "detection":
-                    self._ack(t)
+                self._ack(**{("image_stamp" if item[0] == "detection" else "laser_stamp"): t})
                 continue
             self._apply(item, poses)
         self.pending = keep
@@ -230,6 +231,8 @@ class RangeFusionNode(Node):
             del self.latency_s[:-200]
         if kind == "detection":
             self.image_stamp = max(self.image_stamp, t)
+        else:
+            self.laser_stamp = max(self.laser_stamp, t)
         self._publish_status()
 
     # --- outputs ------------------------------------------------------------------------------
@@ -275,6 +278,7 @@ class RangeFusionNode(Node):
         info = tr.last_info
         values = {"stamp": f"{tr.last_accepted:.6f}" if tr.last_accepted is not None else "",
                   "image_stamp": f"{self.image_stamp:.6f}" if self.image_stamp >= 0 else "",
+                  "laser_stamp": f"{self.laser_stamp:.6f}" if self.laser_stamp >= 0 else "",
                   "laser_on_target": f"{info.laser_on_target:.3f}" if info and info.laser_on_target is not None else "",
                   "orientation_ess": f"{tr.orientation_spread():.3f}"}
         msg = DiagnosticStatus(level=level, name="range_fusion/track", message=status, hardware_id="cubesat")

@@ -95,6 +95,8 @@ class WorldNode(Node):
         self.lockstep_perception = self.lockstep and bool(w["physics"]["lockstep_perception"])
         self.image_published: Optional[float] = None  # stamp of the last frame (s)
         self.image_acked = -1.0                        # newest frame range_fusion has processed (s)
+        self.laser_published: Optional[float] = None
+        self.laser_acked = -1.0
         self.camera_period = 1.0 / float(w["camera"]["rate_hz"])
         self.laser_period = 1.0 / float(w["laser"]["rate_hz"])
         self.frame_drop = float(w["camera"]["frame_drop_prob"])
@@ -137,15 +139,22 @@ class WorldNode(Node):
         for kv in msg.values:
             if kv.key == "image_stamp" and kv.value:
                 self.image_acked = max(self.image_acked, float(kv.value))
+            elif kv.key == "laser_stamp" and kv.value:
+                self.laser_acked = max(self.laser_acked, float(kv.value))
+
+    def _perception_done(self) -> bool:
+        return ((self.image_published is None or self.image_acked >= self.image_published - 1e-9)
+                and (self.laser_published is None or self.laser_acked >= self.laser_published - 1e-9))
 
     def wait_for_perception(self) -> bool:
-        """Lock-step with perception: after a camera frame, wait until range_fusion reports it
-        processed (its /target/status ``image_stamp``), so the next control cycle always sees the
-        estimate of the frame before it: a fixed one-period latency instead of a race."""
-        if self.image_published is None or self.image_acked >= self.image_published - 1e-9:
+        """Lock-step with perception: after a camera frame or laser reading, wait until
+        range_fusion reports it done with (its /target/status ``image_stamp``/``laser_stamp``), so
+        the next control cycle always sees the estimate of the measurements before it: a fixed
+        one-period latency instead of a race."""
+        if self._perception_done():
             return True
         deadline = time.monotonic() + self.lockstep_timeout
-        while rclpy.ok() and self.image_acked < self.image_published - 1e-9:
+        while rclpy.ok() and not self._perception_done():
             if time.monotonic() > deadline:
                 return False
             rclpy.spin_once(self, timeout_sec=0.002)
@@ -177,19 +186,7 @@ class WorldNode(Node):
         self.pub_clock.publish(Clock(clock=stamp))
         s = w.state()
         self.pub_joints.publish(self._joint_state(s, w.measured_joints(s)))
-        od = Odometry()
-        od.header.stamp = stamp
-        od.header.frame_id = "world"
-        od.child_frame_id = "base_link"
-        p, q = s.base_position, s.base_quaternion
-        od.pose.pose.position.x, od.pose.pose.position.y, od.pose.pose.position.z = map(float, p)
-        (od.pose.pose.orientation.x, od.pose.pose.orientation.y, od.pose.pose.orientation.z,
-         od.pose.pose.orientation.w) = map(float, q)
-        rot = np.array(pybullet.getMatrixFromQuaternion(q)).reshape(3, 3)
-        lin_b, ang_b = rot.T @ s.base_linear_velocity, rot.T @ s.base_angular_velocity  # in base_link
-        od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.linear.z = map(float, lin_b)
-        od.twist.twist.angular.x, od.twist.twist.angular.y, od.twist.twist.angular.z = map(float, ang_b)
-        self.pub_odom.publish(od)
+        self.pub_odom.publish(self._odometry(s))
         gt = PoseStamped()
         gt.header.stamp = stamp
         gt.header.frame_id = "world"
@@ -225,6 +222,7 @@ class WorldNode(Node):
         r.range = self.world.laser_range()
         r.variance = float(las["noise_std_m"]) ** 2
         self.pub_range.publish(r)
+        self.laser_published = stamp.sec + stamp.nanosec * 1e-9
 
     def publish_camera(self, stamp) -> None:
         cam = self.world.camera
@@ -317,9 +315,10 @@ class WorldNode(Node):
                     rclpy.spin_once(self, timeout_sec=0.005)
                     if self.pulses_received:
                         break
-                else:
+                else:  # a late subscriber (commander) may have missed t = 0: offer it again
                     s = self.world.state()
                     self.pub_joints.publish(self._joint_state(s, s.joint_position))
+                    self.pub_odom.publish(self._odometry(s))
             self.pulses_consumed = self.pulses_received
             self.wall_start = time.monotonic()
         while rclpy.ok():
@@ -332,14 +331,31 @@ class WorldNode(Node):
                                f"({self.counts['lockstep_timeouts']} timeouts), stepping with held pulses")
                 if self.lockstep_perception and not self.wait_for_perception():
                     self.counts["lockstep_timeouts"] += 1
-                    self._warn(f"lock-step: range_fusion did not report frame {self.image_published:.3f} s "
-                               f"within {self.lockstep_timeout:g} s ({self.counts['lockstep_timeouts']} timeouts)")
+                    self._warn(f"lock-step: range_fusion did not report the measurements of "
+                               f"{self.world.time - self.period:.3f} s within {self.lockstep_timeout:g} s "
+                               f"({self.counts['lockstep_timeouts']} timeouts)")
             else:
                 self.spin_pending()
                 if self.rtf > 0:
                     delay = self.wall_start + self.world.time / self.rtf - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+
+    @staticmethod
+    def _odometry(s) -> Odometry:
+        od = Odometry()
+        od.header.stamp = stamp_from_seconds(s.time)
+        od.header.frame_id = "world"
+        od.child_frame_id = "base_link"
+        p, q = s.base_position, s.base_quaternion
+        od.pose.pose.position.x, od.pose.pose.position.y, od.pose.pose.position.z = map(float, p)
+        (od.pose.pose.orientation.x, od.pose.pose.orientation.y, od.pose.pose.orientation.z,
+         od.pose.pose.orientation.w) = map(float, q)
+        rot = np.array(pybullet.getMatrixFromQuaternion(q)).reshape(3, 3)
+        lin_b, ang_b = rot.T @ s.base_linear_velocity, rot.T @ s.base_angular_velocity  # in base_link
+        od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.linear.z = map(float, lin_b)
+        od.twist.twist.angular.x, od.twist.twist.angular.y, od.twist.twist.angular.z = map(float, ang_b)
+        return od
 
     @staticmethod
     def _joint_state(s, positions) -> JointState:
