@@ -5,8 +5,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "procan_ros"
-NODES = ["world", "servo_driver", "range_fusion", "controller", "recorder", "player", "scripted_motion"]
-PENDING = ["detector"]
+NODES = ["world", "servo_driver", "detector", "range_fusion", "controller", "recorder", "player",
+         "scripted_motion"]
 
 
 def share(sub, pattern):
@@ -30,6 +30,7 @@ setup(
         *share("config", "config/*.*"),
         *share("config/scenarios", "config/scenarios/*.yaml"),
         *share("urdf", "urdf/*.*"),
+        *share("models", "models/*.*"),
         *share_tree("bags"),
     ],
     install_requires=["setuptools"],
@@ -41,7 +42,6 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{n} = {PACKAGE}.nodes.{n}:main" for n in NODES]
-        + [f"{n} = {PACKAGE}.nodes.pending:{n}" for n in PENDING]
         + [f"procan = {PACKAGE}.cli:main"],
     },
 )

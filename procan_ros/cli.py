@@ -6,6 +6,7 @@
   procan scenarios                                    list the shipped scenarios
   procan validate                                     the dynamics model checked against PyBullet
   procan urdf                                         regenerate urdf/* from config/robot.yaml
+  procan detector-data / train-detector / eval-detector   the CubeSat detector's data, training, figures
 """
 from __future__ import annotations
 
@@ -143,6 +144,49 @@ def _cmd_replay(args) -> int:
     return subprocess.call([sys.executable, "-m", "procan_ros.nodes.player", *ros_args], env=env)
 
 
+def _cmd_detector_data(args) -> int:
+    from procan_ros.detection import dataset as ds
+
+    splits = ds.SPLITS if args.split == "all" else (args.split,)
+    size = None if args.full_size else tuple(int(x) for x in args.size.lower().split("x"))
+    for split in splits:
+        n = args.n if args.n is not None else {"train": 8000, "test": 600, "shifted": 600}[split]
+        seed = args.seed if args.seed is not None else ds.DEFAULT_SEEDS[split]
+        out = Path(args.out) / split
+        print(f"procan detector-data: {n} {split} images (seed {seed}) -> {out}")
+        meta = ds.write_set(out, split, seed, n, size, workers=args.workers,
+                            log=lambda s: print(s, flush=True))
+        print(f"  done in {meta['seconds']:.0f} s")
+    return 0
+
+
+def _cmd_train_detector(args) -> int:
+    from procan_ros.detection.train import train
+
+    command = "procan " + " ".join(sys.argv[1:]) if sys.argv and "train-detector" in sys.argv else "procan train-detector"
+    train(args.data, args.out, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed,
+          val=args.val, threads=args.threads, limit=args.limit, command=command,
+          log=lambda s: print(s, flush=True))
+    return 0
+
+
+def _cmd_eval_detector(args) -> int:
+    import json
+
+    from procan_ros.detection.evaluate import evaluate
+    from procan_ros.detection.weights import WeightsError
+
+    try:
+        results = evaluate(args.weights, args.splits, args.n, args.data, args.score_threshold, args.threads,
+                           args.tta_views)
+    except WeightsError as exc:
+        print(f"procan eval-detector: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="procan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -180,6 +224,37 @@ def main(argv=None) -> int:
     p.set_defaults(func=_cmd_urdf)
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)
+    p = sub.add_parser("detector-data", help="render the detector's synthetic YOLO sets")
+    p.add_argument("--split", default="all", choices=["all", "train", "test", "shifted"])
+    p.add_argument("--n", type=int, default=None, help="images per split (default 8000 train, 600 test/shifted)")
+    p.add_argument("--seed", type=int, default=None, help="seed (default train 1, test 2, shifted 3)")
+    p.add_argument("--out", default=".data/detector", help="root directory (one sub-directory per split)")
+    p.add_argument("--size", default="320x192", help="stored image size WxH (default the network input)")
+    p.add_argument("--full-size", action="store_true", help="store the 853x480 renders instead")
+    p.add_argument("--workers", type=int, default=2, help="rendering processes")
+    p.set_defaults(func=_cmd_detector_data)
+    p = sub.add_parser("train-detector", help="train the CubeSat detector from scratch (CPU)")
+    p.add_argument("--data", default=".data/detector/train", help="YOLO directory from detector-data")
+    p.add_argument("--out", default="models/cubesat_detector_v1.pt", help="weights file to write")
+    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--batch", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--val", type=int, default=None, help="last N images held out for monitoring")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
+    p.add_argument("--limit", type=int, default=None, help="use only the first N images")
+    p.set_defaults(func=_cmd_train_detector)
+    p = sub.add_parser("eval-detector", help="mAP, recall and box errors of the detector weights")
+    p.add_argument("--weights", default=None, help="weights file (default the shipped models/cubesat_detector_v1.pt)")
+    p.add_argument("--splits", nargs="+", default=["test", "shifted"], choices=["train", "test", "shifted"])
+    p.add_argument("--n", type=int, default=600, help="images per split")
+    p.add_argument("--data", default=None, help="root of detector-data sets (default: render on the fly)")
+    p.add_argument("--score-threshold", type=float, default=None, help="operating threshold (default the detector's 0.3)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--tta-views", type=int, default=1, choices=[1, 2, 4],
+                   help="test-time mirrored views averaged (the node's tta_views; default 1)")
+    p.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    p.set_defaults(func=_cmd_eval_detector)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
