@@ -137,7 +137,13 @@ class ControllerNode(Node):
         if self.joints is None or self.odom is None:
             return
         t = seconds_from_stamp(self.joints.header.stamp)
-        if abs(seconds_from_stamp(self.odom.header.stamp) - t) > 1e-6 or t == self.last_step_stamp:
+        if abs(seconds_from_stamp(self.odom.header.stamp) - t) > 1e-6:
+            return
+        if t == self.last_step_stamp:
+            # the same state offered again (lock-step start-up: the servo driver may have missed
+            # the first command): repeat the command, do not step the state machine twice
+            if self.last_out is not None:
+                self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in self.last_out.rates]))
             return
         self.last_step_stamp = t
         b = self.odom.pose.pose
