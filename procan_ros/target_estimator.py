@@ -295,7 +295,7 @@ class TargetTracker:
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
-    max_gated_in_a_row: int = 10     # this many detections gated out in a row: the track is wrong, restart
+    max_gated_in_a_row: int = 10     # this many detections gated out in a row (and no laser reading on the cube between): restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     orientation_floor_rad: float = 0.02  # the same for the orientation (std, rad)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
@@ -358,6 +358,8 @@ class TargetTracker:
                 self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
             if info.laser_on_target is not None and info.laser_on_target > 0.5:
                 self.laser_used += 1
+                if info.laser_on_target > 0.9:
+                    self._gated_run = 0  # the laser still sees the cube where the track says: keep it
                 if obs.detection is None and self.laser_keeps_track and info.laser_on_target > 0.9:
                     # close in, the cube overfills the image and the detector loses it; a reading
                     # the filter explains by the cube still shows it is there
