@@ -3,6 +3,7 @@
   procan run [--scenario NAME_OR_YAML] [--out DIR]   spawn the graph, run to the end, record, summarize
   procan replay BAG [--rate R] [--topics ..]          play a bag onto its topics (the player node)
   procan report BAG_OR_RUN_DIR                        summary of a recorded run
+  procan experiments [exp ...]                        the study's scenarios, our figures beside the study's
   procan scenarios                                    list the shipped scenarios
   procan validate                                     the dynamics model checked against PyBullet
   procan urdf                                         regenerate urdf/* from config/robot.yaml
@@ -95,6 +96,17 @@ def _cmd_run(args) -> int:
         return 1
     print(f"procan run: done ({runner.run_dir / 'summary.json'})")
     _print_summary(summary)
+    return 0
+
+
+def _cmd_experiments(args) -> int:
+    from procan_ros.experiments import STUDY_SCENARIOS, run_experiments
+
+    names = args.scenarios or list(STUDY_SCENARIOS)
+    rows = run_experiments(names, Path(args.out) if args.out else None, lockstep=args.lockstep,
+                           preset=args.preset, time_limit=args.time_limit, image_rate=args.image_rate)
+    from procan_ros.experiments import markdown_table
+    print(markdown_table(rows))
     return 0
 
 
@@ -194,14 +206,25 @@ def main(argv=None) -> int:
     p = sub.add_parser("run", help="run a capture scenario with the whole graph")
     p.add_argument("--scenario", default="exp2_1", help="scenario name or YAML path (default exp2_1)")
     p.add_argument("--out", default=None, help="run directory (default runs/<scenario>-<time>)")
-    p.add_argument("--commander", default="scripted_motion",
-                   help="node sending /controller/commands (default: scripted_motion until the controller exists)")
-    p.add_argument("--lockstep", action="store_true", help="deterministic lock-step world")
+    p.add_argument("--commander", default="controller",
+                   help="node sending /controller/commands: controller (default; with detector and "
+                        "range_fusion) or scripted_motion (a joint sweep, no perception)")
+    p.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=True,
+                   help="lock-step world (default): each period waits for its command and its perception; "
+                        "--no-lockstep runs against the clock (real-time factor --rtf)")
     p.add_argument("--rtf", type=float, default=None, help="real-time factor (0: as fast as possible)")
     p.add_argument("--time-limit", type=float, default=None, help="sim-time limit (s), default the scenario's")
     p.add_argument("--image-rate", type=float, default=0.0, help="record images at most at this rate (Hz)")
     p.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE", help="parameter override")
     p.set_defaults(func=_cmd_run)
+    p = sub.add_parser("experiments", help="run the study's scenarios and write our figures beside the study's")
+    p.add_argument("scenarios", nargs="*", help="scenario names (default: all of the study's)")
+    p.add_argument("--out", default=None, help="output directory (default runs/experiments-<time>)")
+    p.add_argument("--preset", default="default", help="controller preset (default, study)")
+    p.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=True)
+    p.add_argument("--time-limit", type=float, default=None, help="sim-time limit per scenario (s)")
+    p.add_argument("--image-rate", type=float, default=1.0, help="record images at most at this rate (Hz)")
+    p.set_defaults(func=_cmd_experiments)
     p = sub.add_parser("replay", help="play a bag onto its topics")
     p.add_argument("bag")
     p.add_argument("--rate", type=float, default=1.0)

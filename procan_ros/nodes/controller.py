@@ -8,8 +8,8 @@ one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change
 ``/controller/phase`` (String, transient-local, on change) and ``/diagnostics`` (status
 ``controller``: phase, reason, the reach bound of the scenario and the target's margin).
 
-Never reads ``/target/ground_truth``. An estimate with NaN values, a non-``base_link`` frame or
-a stamp in the future is dropped and counted (the core then holds or scans).
+Never reads ``/target/ground_truth``. An estimate with NaN values or a non-``base_link`` frame
+is dropped and counted (the core then holds or scans; it also ignores stale estimates).
 """
 from __future__ import annotations
 
@@ -102,8 +102,7 @@ class ControllerNode(Node):
         pos = np.array([p.x, p.y, p.z])
         stamp = seconds_from_stamp(msg.header.stamp)
         if cov is None or msg.header.frame_id != "base_link" or not np.all(np.isfinite(pos)) \
-                or not np.all(np.isfinite(cov[:3, :3])) or (self.last_step_stamp is not None
-                                                           and stamp > self.last_step_stamp + 1.0):
+                or not np.all(np.isfinite(cov[:3, :3])) or not math.isfinite(stamp):
             self.counts["estimates_rejected"] += 1
             self._warn("estimates_rejected", "/target/estimate dropped: needs finite values in base_link")
             return

@@ -1,0 +1,40 @@
+"""Capture end to end: exp2_1 with the whole graph (world, servo_driver, detector, range_fusion,
+controller, recorder) in lock-step, from camera and laser only; the run summary is checked
+against the study (PROCAN.md §7) and the robot's limits."""
+import numpy as np
+import pytest
+
+from procan_ros.graph_runner import GraphRunner, RunOptions
+from procan_ros.robot_config import JOINT_NAMES, load_robot_config
+from procan_ros.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def capture_run(tmp_path_factory):
+    scenario = load_scenario("exp2_1")
+    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=45.0,
+                      progress=False)
+    summary = GraphRunner(scenario, tmp_path_factory.mktemp("capture") / "run", opts).run()
+    return scenario, summary
+
+
+def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
+    scenario, s = capture_run
+    assert s["error"] is None
+    assert s["captured"] and s["final_phase"] == "DONE", (s["final_phase"], s.get("final_reason"))
+    assert s["time_to_capture_s"] <= 0.5 * scenario.study["time_s"]
+    assert s["final_tcp_error_m"] < 0.03           # the CubeSat is held at the TCP, stowed
+    assert s["collisions"] == 0                     # no clip, no push
+    assert s["reach_margin_m"] > 0                  # reported, and the target is inside the bound
+
+
+def test_limits_hold_in_the_capture_run(capture_run):
+    _, s = capture_run
+    robot = load_robot_config()
+    torque = np.array([s["joint_torque_max_nm"][j] for j in JOINT_NAMES])
+    assert np.all(torque <= robot.effort_limit * 1.001)
+    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
+    held = np.array([s["joint_speed_max_100ms_payload_rad_s"][j] for j in JOINT_NAMES])
+    # 100 ms means (the servos chase 15 mrad PWM steps); 5 % for that quantisation
+    assert np.all(mean <= robot.velocity_limit * 1.05), mean / robot.velocity_limit
+    assert np.all(held <= robot.velocity_limit_payload * 1.05), held / robot.velocity_limit_payload
