@@ -73,12 +73,14 @@ def test_servo_driver_fed_by_the_player_reproduces_the_recorded_pulses(ros_envir
     recorded = recorded_pulses()
     assert len(got) >= 0.9 * len(recorded), (len(got), len(recorded))
     # the two sequences may differ by the t = 0 messages offered while the lock-step loop closed:
-    # align them at the offset that matches best, then every overlapping pulse vector must match
+    # align them at the offset that matches best; then every overlapping pulse vector must match
+    # within one PWM count (4.88 µs: float round-off of the integrated targets can flip a rounding)
+    count = 1e6 / 50 / 4096
     def matches(offset):
         pairs = [(g, recorded[i + offset]) for i, g in enumerate(got) if 0 <= i + offset < len(recorded)]
-        return sum(np.allclose(g, r, atol=1e-9) for g, r in pairs), len(pairs)
+        return sum(np.allclose(g, r, atol=1.01 * count) for g, r in pairs), len(pairs)
     offset = max(range(-5, 6), key=lambda o: matches(o)[0])
     same, overlap = matches(offset)
     assert overlap >= 0.9 * len(recorded)
-    assert same == overlap, f"{overlap - same} of {overlap} pulse vectors differ (offset {offset})"
+    assert same == overlap, f"{overlap - same} of {overlap} pulse vectors differ by more than one count (offset {offset})"
     assert np.ptp(np.array(got), axis=0).max() > 10  # the servos were really driven
