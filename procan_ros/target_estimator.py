@@ -150,7 +150,7 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
         # the face the laser hit, then half the cube's depth further along the camera ray
         candidate = float(np.linalg.norm(spot_cam)) + HALF_DEPTH_MEAN
         consistent = abs(candidate - r_size) <= model.size_gate_sigma * math.hypot(s_size, HALF_DEPTH_STD)
-        if uv is not None and det.contains(uv) and (consistent or det.touches_border(k)):
+        if uv is not None and det.contains(uv) and consistent:
             source, r_centre = "laser", candidate
             s_range = math.hypot(model.laser_std, HALF_DEPTH_STD)
     if source == "size" and det.touches_border(k):
