@@ -130,6 +130,7 @@ class GraphRunner:
         self.logs: Dict[str, Path] = {}
         self._log_files = []
         self.progress = sys.stdout.isatty() if self.opts.progress is None else self.opts.progress
+        self.final_phase_seen: Optional[str] = None  # DONE / ABORT as the runner's monitor saw it
 
     # ------------------------------------------------------------------ start
     def _start(self, spec: NodeSpec, env: Dict[str, str]) -> None:
@@ -206,6 +207,10 @@ class GraphRunner:
             if self.progress:
                 print("\r" + monitor.status_line(), end="", flush=True)
             if monitor.phase in ("DONE", "ABORT"):
+                self.final_phase_seen = monitor.phase
+                end = time.monotonic() + 0.5  # let the recorder take the last messages too
+                while time.monotonic() < end:
+                    monitor.spin(0.05)
                 return None
             if monitor.sim_time >= self.time_limit:
                 return None
@@ -233,6 +238,10 @@ class GraphRunner:
         except Exception as exc:  # a run that died before recording anything
             s.update({"captured": False, "time_to_capture_s": None, "summary_error": str(exc),
                       "wall_time_s": round(wall, 2)})
+        if self.final_phase_seen and s.get("final_phase") != self.final_phase_seen:
+            # the recorder was stopped before the last phase message reached the bag
+            s["final_phase"] = self.final_phase_seen
+            s.setdefault("phases", []).append([s.get("sim_time_s"), self.final_phase_seen])
         s["scenario_path"] = str(self.scenario.path)
         s["base_mass_kg"] = self.scenario.base_mass
         s["study"] = self.scenario.study
