@@ -100,12 +100,11 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_experiments(args) -> int:
-    from procan_ros.experiments import STUDY_SCENARIOS, run_experiments
+    from procan_ros.experiments import STUDY_SCENARIOS, markdown_table, run_experiments
 
     names = args.scenarios or list(STUDY_SCENARIOS)
     rows = run_experiments(names, Path(args.out) if args.out else None, lockstep=args.lockstep,
                            preset=args.preset, time_limit=args.time_limit, image_rate=args.image_rate)
-    from procan_ros.experiments import markdown_table
     print(markdown_table(rows))
     return 0
 

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from procan_ros import dynamics as dyn
 from procan_ros.bag_io import open_reader
-from procan_ros.nodes.node_runtime import message_class
+from procan_ros.nodes.node_runtime import message_class, seconds_from_stamp
 from procan_ros.robot_config import JOINT_NAMES
 
 TOPICS = ["/joint_states", "/base/odom", "/target/ground_truth", "/tool/captured", "/power/battery",
@@ -73,7 +73,7 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         summary["joint_speed_max_rad_s"] = dict(zip(JOINT_NAMES, np.abs(vel).max(axis=0).tolist()))
         # the servos chase 15 mrad PWM steps: instantaneous peaks exceed the mean rate; the
         # 100 ms mean is what the limits ω / ω40 are about
-        t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in joints])  # stamps, not receive times
+        t = np.array([seconds_from_stamp(m.header.stamp) for _, m in joints])  # stamps, not receive times
         pos = np.array([m.position for _, m in joints])
         order = np.argsort(t, kind="stable")
         t, pos = t[order], pos[order]
@@ -104,7 +104,7 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
     summary["collisions"] = int(collisions) if collisions is not None else None
     summary["final_tcp_error_m"] = final_tcp_error(s, scenario)
     clock = s["/clock"]
-    summary["sim_time_s"] = round(clock[-1][1].clock.sec + clock[-1][1].clock.nanosec * 1e-9, 3) if clock else (
+    summary["sim_time_s"] = round(seconds_from_stamp(clock[-1][1].clock), 3) if clock else (
         round(joints[-1][0], 3) if joints else 0.0)
     summary["wall_time_s"] = None if wall_time_s is None else round(wall_time_s, 2)
     summary["messages"] = {t: len(v) for t, v in s.items()}

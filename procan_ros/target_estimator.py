@@ -35,6 +35,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -199,8 +200,17 @@ class TrackState:
     rotations: np.ndarray  # (N, 3, 3) orientation hypotheses, cube → world
     log_w: np.ndarray      # (N,) normalised log weights
 
-    def __post_init__(self):
-        self.x, self.p = _collapse(np.exp(self.log_w), self.xs, self.ps)
+    @cached_property
+    def _mixture(self) -> Tuple[np.ndarray, np.ndarray]:
+        return _collapse(np.exp(self.log_w), self.xs, self.ps)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._mixture[0]
+
+    @property
+    def p(self) -> np.ndarray:
+        return self._mixture[1]
 
 
 @dataclass(frozen=True)
@@ -290,7 +300,6 @@ class TargetTracker:
     initial_hypotheses: int = 8192   # drawn at track start (the first resample thins them)
     resample_ess: float = 0.5        # resample when the effective sample size drops below this fraction
     jitter_rad: float = 0.01         # rotation jitter of resampled hypotheses (rad)
-    jitter_position_m: float = 0.0   # centre variance added to resampled hypotheses (std, m)
     rotation_diffusion: float = 0.002  # orientation random walk (rad/√s): a pushed CubeSat turns
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
@@ -358,9 +367,9 @@ class TargetTracker:
                 self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
             if info.laser_on_target is not None and info.laser_on_target > 0.5:
                 self.laser_used += 1
-                if info.laser_on_target > 0.9:
-                    self._gated_run = 0  # the laser still sees the cube where the track says: keep it
-                if obs.detection is None and self.laser_keeps_track and info.laser_on_target > 0.9:
+            if info.laser_on_target is not None and info.laser_on_target > 0.9:
+                self._gated_run = 0  # the laser still sees the cube where the track says: keep it
+                if obs.detection is None and self.laser_keeps_track:
                     # close in, the cube overfills the image and the detector loses it; a reading
                     # the filter explains by the cube still shows it is there
                     self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
@@ -547,10 +556,7 @@ class TargetTracker:
         positions = (rng.random() + np.arange(n)) / n
         idx = np.minimum(np.searchsorted(np.cumsum(w), positions), len(w) - 1)
         jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (n, 3))).as_matrix()
-        ps = st.ps[idx]
-        if self.jitter_position_m > 0:
-            ps = ps + np.diag([self.jitter_position_m ** 2] * 3 + [0.0] * 3)
-        return TrackState(st.stamp, st.xs[idx], ps, st.rotations[idx] @ jitter,
+        return TrackState(st.stamp, st.xs[idx], st.ps[idx], st.rotations[idx] @ jitter,
                           np.full(n, -math.log(n)))
 
     # --- history ------------------------------------------------------------------------------

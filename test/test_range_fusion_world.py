@@ -50,7 +50,7 @@ def test_size_only_in_the_world(size_only_rows):
 
 
 @pytest.mark.xfail(strict=False, reason="size only: the orientation cloud settles on a wrong mode in "
-                   "this sweep (13.7 mm RMS, the 95 % ellipsoid holds the truth 52 % of the time)")
+                   "this sweep (12.9 mm RMS, the 95 % ellipsoid holds the truth 76 % of the time)")
 def test_size_only_covariance_is_honest_in_the_world(size_only_rows):
     assert np.mean(size_only_rows[:, 2] < 7.81) >= 0.9
 

@@ -63,8 +63,7 @@ def camera_waypoints(target: np.ndarray, distances, azimuths_deg, joints0) -> Li
         toward_cam = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ base_dir
         look = -toward_cam
         tcp_goal = target + toward_cam * (d - CAMERA_TO_TCP)
-        q, pos_err, ang_err = solve_ik(model, data, q, tcp_goal, look, settings=cfg.ik,
-                                       joint_limit=robot.joint_limit)
+        q, _, _ = solve_ik(model, data, q, tcp_goal, look, settings=cfg.ik, joint_limit=robot.joint_limit)
         out.append(q.copy())
     return out
 
@@ -92,13 +91,12 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 14.0, pixel_std: float
         steps = int(round(duration / period))
         next_cam = next_laser = 0.0
         samples: List[SweepSample] = []
-        last_q = np.asarray(sc.initial_joints, dtype=float)
         for i in range(steps + 1):
             t = i * period
             st = world.state()
             poses.add_joints(t, world.measured_joints(st))
             poses.add_base(t, st.base_position, st.base_quaternion)
-            status, sensor = poses.poses(t)
+            _, sensor = poses.poses(t)
             det = None
             reading = None
             if t + 1e-9 >= next_cam:
@@ -113,14 +111,12 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 14.0, pixel_std: float
                                   sensor["laser"], reading)
                 truth = world.target_pose()[0]
                 cam_p = sensor["camera_optical"][0]
-                on_target = reading is not None and math.isfinite(reading) and \
-                    _face_distance(world, sensor["laser"]) is not None and \
-                    abs(_face_distance(world, sensor["laser"]) - reading) < 0.02
+                face = _face_distance(world, sensor["laser"]) if reading is not None and math.isfinite(reading) else None
+                on_target = face is not None and abs(face - reading) < 0.02
                 samples.append(SweepSample(t, obs, truth, float(np.linalg.norm(truth - cam_p)), on_target))
             # scripted motion: blend towards the current waypoint (the servo plant limits the speed)
             w = min(int(t / seg), len(waypoints) - 1)
-            last_q = waypoints[w]
-            world.set_pulses(angles_to_pulses(world.servo, last_q))
+            world.set_pulses(angles_to_pulses(world.servo, waypoints[w]))
             world.advance(period)
         return samples
     finally:

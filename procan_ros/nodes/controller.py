@@ -22,6 +22,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -83,7 +84,6 @@ class ControllerNode(Node):
         self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
         self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
         self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
-        from rclpy.clock import Clock, ClockType
         self.create_timer(self.diag_period, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._set_phase(self.core.phase.value, self.core.reason)

@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, Range
@@ -104,7 +105,6 @@ class RangeFusionNode(Node):
         self.create_subscription(JointState, "/joint_states", self._on_joints, state_qos)
         self.create_subscription(Odometry, "/base/odom", self._on_odom, state_qos)
         # wall-clock timers: they also run before /clock starts and while the sim is paused
-        from rclpy.clock import Clock, ClockType
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.5, self._publish_status, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)

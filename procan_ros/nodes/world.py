@@ -29,7 +29,8 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, Range
 from std_msgs.msg import Bool, Float64MultiArray, Header
 
 from procan_ros.image_conversion import numpy_to_image
-from procan_ros.nodes.node_runtime import ParameterError, declare, positive, run, stamp_from_seconds
+from procan_ros.nodes.node_runtime import (ParameterError, declare, positive, run, seconds_from_stamp,
+                                          stamp_from_seconds)
 from procan_ros.robot_config import JOINT_NAMES, ConfigError
 from procan_ros.scenario import DEFAULT_SCENARIO, load_scenario, validate_world
 from procan_ros.world_sim import ZeroGWorld
@@ -222,7 +223,7 @@ class WorldNode(Node):
         r.range = self.world.laser_range()
         r.variance = float(las["noise_std_m"]) ** 2
         self.pub_range.publish(r)
-        self.laser_published = stamp.sec + stamp.nanosec * 1e-9
+        self.laser_published = seconds_from_stamp(stamp)
 
     def publish_camera(self, stamp) -> None:
         cam = self.world.camera
@@ -240,7 +241,7 @@ class WorldNode(Node):
         self.pub_image.publish(img)
         self.pub_info.publish(info)
         self.counts["camera_frames"] += 1
-        self.image_published = stamp.sec + stamp.nanosec * 1e-9
+        self.image_published = seconds_from_stamp(stamp)
 
     def publish_diagnostics(self, stamp) -> None:
         w = self.world
