@@ -9,7 +9,8 @@ the input size, inference, decoding + NMS (network); resize, edges, contours (ba
 and 95th percentile over the N frames after 10 warm-up frames, with 1 and 2 threads
 (``torch.set_num_threads`` / ``cv2.setNumThreads``). Accuracy: mAP@0.5, mAP@0.5:0.95, recall at the
 operating threshold and box-centre errors (px) from :mod:`procan_ros.detection.evaluate`.
-``--views`` times CubeNet with 1, 2 or 4 averaged mirrored views (the node's ``tta_views``).
+``--views`` times CubeNet with 1, 2 or 4 averaged mirrored views (the node's ``tta_views``); the
+row "1 view, stage 1" is the network without its edge refiner (what model version 1 ran).
 The machine's other load is not controlled: run it on an idle machine for clean figures.
 """
 from __future__ import annotations
@@ -47,29 +48,34 @@ def main(argv=None) -> int:
     ap.add_argument("--split", default="test", choices=["test", "shifted"])
     ap.add_argument("--weights", default=None)
     ap.add_argument("--views", type=int, nargs="+", default=[1, 2], help="CubeNet tta_views to time")
+    ap.add_argument("--no-one-stage", action="store_true",
+                    help="leave out the row without the edge refiner (stage 1 only, 1 view)")
     ap.add_argument("--baseline-threshold", type=float, default=0.2, help="operating threshold of the baseline")
     args = ap.parse_args(argv)
     t0 = time.time()
     images, gts, _ = load_eval_set(args.split, args.n)
     print(f"{len(images)} {args.split} images {images.shape[2]}x{images.shape[1]} rendered in {time.time() - t0:.0f} s")
-    nets = {v: Detector(args.weights, threads=1, tta_views=v) for v in args.views}
-    net = nets[args.views[0]]
+    nets = {f"CubeNet {v} view{'s' if v > 1 else ''}": Detector(args.weights, threads=1, tta_views=v)
+            for v in args.views}
+    net = next(iter(nets.values()))
+    if not args.no_one_stage:
+        nets["CubeNet 1 view, stage 1"] = Detector(args.weights, threads=1, refine_edges=False)
     base = ContourDetector()
     rows = []
     for threads in (1, 2):
         torch.set_num_threads(threads)
         cv2.setNumThreads(threads)
-        for v, d in nets.items():
+        for name, d in nets.items():
             ts, det = timed(lambda im: d.detect(im, score_threshold=0.05), images)
-            rows.append((f"CubeNet {v} view{'s' if v > 1 else ''}", threads, ts, det, d.score_threshold))
+            rows.append((name, threads, ts, det, d.score_threshold))
         ts, det = timed(lambda im: base.detect(im), images)
         rows.append(("OpenCV contours", threads, ts, det, args.baseline_threshold))
     print(f"\nCubeNet input {net.input_size[0]}x{net.input_size[1]} (weights {net.meta['path']}), "
           f"operating threshold {net.score_threshold}; baseline threshold {args.baseline_threshold}")
-    print(f"{'method':<22}{'threads':>8}{'median ms':>11}{'p95 ms':>9}   accuracy")
+    print(f"{'method':<26}{'threads':>8}{'median ms':>11}{'p95 ms':>9}   accuracy")
     for name, threads, ts, det, thr in rows:
         m = metrics(det, gts, thr)
-        print(f"{name:<22}{threads:>8}{np.median(ts):>11.2f}{np.percentile(ts, 95):>9.2f}   "
+        print(f"{name:<26}{threads:>8}{np.median(ts):>11.2f}{np.percentile(ts, 95):>9.2f}   "
               f"mAP@0.5 {m['map50']:.3f}  mAP@0.5:0.95 {m['map50_95']:.3f}  recall {m['recall']:.3f}  "
               f"FP/img {m['fp_per_image']:.2f}  centre err med/p95 {m['centre_err_median_px']:.2f}/"
               f"{m['centre_err_p95_px']:.2f} px")

@@ -2,7 +2,7 @@
 # The graph runner's config/nodes.yaml may carry the same keys under `detector:`.
 detector:
   ros__parameters:
-    weights: ""                 # empty = the shipped models/cubesat_detector_v1.pt
+    weights: ""                 # empty = the shipped models/cubesat_detector_v2.pt
     score_threshold: 0.3        # operating threshold (recall / FP figures in the README use it)
     nms_iou: 0.5
     input_size: [320, 192]      # network input [w, h] px (multiples of 32); 853x480 frames are resized to it

@@ -177,7 +177,7 @@ def _cmd_train_detector(args) -> int:
     command = "procan " + " ".join(sys.argv[1:]) if sys.argv and "train-detector" in sys.argv else "procan train-detector"
     train(args.data, args.out, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed,
           val=args.val, threads=args.threads, limit=args.limit, command=command,
-          log=lambda s: print(s, flush=True))
+          refine_epochs=args.refine_epochs, backbone=args.backbone, log=lambda s: print(s, flush=True))
     return 0
 
 
@@ -257,7 +257,7 @@ def main(argv=None) -> int:
     p.set_defaults(func=_cmd_detector_data)
     p = sub.add_parser("train-detector", help="train the CubeSat detector from scratch (CPU)")
     p.add_argument("--data", default=".data/detector/train", help="YOLO directory from detector-data")
-    p.add_argument("--out", default="models/cubesat_detector_v1.pt", help="weights file to write")
+    p.add_argument("--out", default="models/cubesat_detector_v2.pt", help="weights file to write")
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--batch", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
@@ -265,9 +265,13 @@ def main(argv=None) -> int:
     p.add_argument("--val", type=int, default=None, help="last N images held out for monitoring")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default 1)")
     p.add_argument("--limit", type=int, default=None, help="use only the first N images")
+    p.add_argument("--refine-epochs", type=int, default=None,
+                   help="stage 2 (edge refiner) epochs (default 12; 0 = one-stage network only)")
+    p.add_argument("--backbone", default=None,
+                   help="take stage 1 from this weights file (v1 or v2) and train stage 2 only")
     p.set_defaults(func=_cmd_train_detector)
     p = sub.add_parser("eval-detector", help="mAP, recall and box errors of the detector weights")
-    p.add_argument("--weights", default=None, help="weights file (default the shipped models/cubesat_detector_v1.pt)")
+    p.add_argument("--weights", default=None, help="weights file (default the shipped models/cubesat_detector_v2.pt)")
     p.add_argument("--splits", nargs="+", default=["test", "shifted"], choices=["train", "test", "shifted"])
     p.add_argument("--n", type=int, default=600, help="images per split")
     p.add_argument("--data", default=None, help="root of detector-data sets (default: render on the fly)")

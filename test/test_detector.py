@@ -10,14 +10,17 @@ import torch
 
 from procan_ros.detection import dataset as ds
 from procan_ros.detection.evaluate import average_precision, match, metrics, run_detector
-from procan_ros.detection.model import CubeNet, decode, nms
-from procan_ros.detection.weights import WeightsError, default_weights_path, load_weights, save_weights
+from procan_ros.detection.model import MODEL_VERSION, CubeNet, decode, nms
+from procan_ros.detection.refine import HALF, STRIP_H, apply_offsets, extract_strips, target_offsets
+from procan_ros.detection.weights import (WeightsError, default_weights_path, load_backbone_state, load_weights,
+                                          save_weights)
 
 #: floors the shipped weights must reach on the small set generated below (README states them)
-# (the v1 weights give mAP@0.5 1.000, mAP@0.5:0.95 0.854, median centre error 3.7 px on it)
+# (the v2 weights give mAP@0.5 1.000, mAP@0.5:0.95 0.966, median centre error 0.96 px on it; without
+# the edge refiner — stage 1 alone, as v1 — 1.000, 0.854, 3.7 px, so a broken refiner fails too)
 MAP50_FLOOR = 0.90
-MAP50_95_FLOOR = 0.70
-CENTRE_MEDIAN_CEILING_PX = 6.0
+MAP50_95_FLOOR = 0.90
+CENTRE_MEDIAN_CEILING_PX = 2.0
 FLOOR_SET = ("test", 4242, 48)   # split, seed, images (not the evaluation's seed)
 
 
@@ -102,6 +105,28 @@ def test_decode_finds_a_planted_peak():
     np.testing.assert_allclose(det[0, :4], [20.5 * 8 - 16, 10.5 * 8 - 16, 20.5 * 8 + 16, 10.5 * 8 + 16], atol=1e-3)
 
 
+def test_edge_strips_are_canonical_and_offsets_round_trip():
+    img = np.zeros((192, 320, 3), np.uint8)
+    img[50:90, 100:160] = 200                      # object spans edge px x 100..160, y 50..90
+    box = np.array([[100.0, 50.0, 160.0, 90.0]])
+    strips = extract_strips(img, box)
+    assert strips.shape == (4, 10, STRIP_H, 16)
+    for k in range(4):                             # every edge: outside on the left, inside on the right
+        mean = strips[k, 0]
+        mid = mean[STRIP_H // 2]
+        assert mid[HALF - 1] < 0.05 and mid[HALF] > 0.7, (k, mid)
+        assert np.all(strips[k, 9] == 1.0)         # all inside the image
+    # a coarse box 2.5 px too far out on the left: the step moves 2.5 columns inwards (sub-pixel)
+    s = extract_strips(img, np.array([[97.5, 50.0, 160.0, 90.0]]))[0, 0, STRIP_H // 2]
+    assert s[HALF + 1] < 0.05 and s[HALF + 3] > 0.7 and 0.2 < s[HALF + 2] < 0.6
+    # a box cut by the image border: the columns beyond it are marked outside
+    edge = extract_strips(img, np.array([[0.0, 50.0, 40.0, 90.0]]))[0, 9, STRIP_H // 2]
+    assert np.all(edge[:HALF - 1] == 0) and np.all(edge[HALF:] == 1)
+    coarse = np.array([[97.0, 52.0, 163.0, 88.5], [10.0, 10.0, 30.0, 40.0]], np.float32)
+    gt = np.array([[100.0, 50.0, 160.0, 90.0], [11.0, 9.0, 29.0, 41.0]], np.float32)
+    np.testing.assert_allclose(apply_offsets(coarse, target_offsets(coarse, gt)), gt, atol=1e-5)
+
+
 def test_weights_loader_rejects_bad_files(tmp_path):
     with pytest.raises(WeightsError, match="not found.*train-detector"):
         load_weights(tmp_path / "missing.pt")
@@ -121,7 +146,14 @@ def test_weights_loader_rejects_bad_files(tmp_path):
     torch.save(blob, tmp_path / "future.pt")
     with pytest.raises(WeightsError, match="version 99"):
         load_weights(tmp_path / "future.pt")
-    blob["model_version"] = 1
+    blob["model_version"] = 1                  # a one-stage (v1) file: refused by the v2 loader
+    torch.save(blob, tmp_path / "v1.pt")
+    with pytest.raises(WeightsError, match="version 1"):
+        load_weights(tmp_path / "v1.pt")
+    assert load_backbone_state(tmp_path / "v1.pt")["model_version"] == 1   # but usable as a stage-1 start
+    with pytest.raises(WeightsError):
+        load_backbone_state(tmp_path / "other.pt")
+    blob["model_version"] = MODEL_VERSION
     blob["state_dict"] = {k: v for k, v in list(blob["state_dict"].items())[:-2]}
     torch.save(blob, tmp_path / "partial.pt")
     with pytest.raises(WeightsError, match="do not fit"):
@@ -138,7 +170,7 @@ def test_shipped_weights_reach_the_map_floor(floor_set):
     path = default_weights_path()
     assert path.is_file() and path.stat().st_size <= 10 * 1024 * 1024
     det = Detector(None, threads=1)
-    assert det.meta["model_version"] == 1 and det.meta["recipe"]["command"]
+    assert det.meta["model_version"] == MODEL_VERSION and det.meta["recipe"]["command"]
     images, gts = floor_set
     dets = run_detector(det, images, (853, 480))
     m = metrics(dets, gts, det.score_threshold)

@@ -59,7 +59,7 @@ def test_share_files_found_through_the_ament_index(workspace):
             "assert (share / 'config' / 'fastdds_shm.xml').is_file()\n"
             "assert (share / 'urdf' / 'procan.urdf').is_file()\n"
             "assert (share / 'urdf' / 'cubesat_1u.urdf').is_file()\n"
-            "assert (share / 'models' / 'cubesat_detector_v1.pt').is_file()\n"
+            "assert (share / 'models' / 'cubesat_detector_v2.pt').is_file()\n"
             "assert (share / 'bags' / 'sample_exp2_1' / 'bag' / 'metadata.yaml').is_file()\n"
             "prefix = pathlib.Path(get_package_prefix('procan_ros'))\n"
             "assert (prefix / 'lib' / 'procan_ros' / 'world').is_file()\n")

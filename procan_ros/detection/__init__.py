@@ -9,6 +9,7 @@ Modules (ROS-free; the ``detector`` node wraps :mod:`procan_ros.detection.infere
   the CubeSat model, the world's camera model; renders an image and its ground-truth box;
 * :mod:`.dataset` — the generator (deterministic by seed) and the YOLO-format directory layout;
 * :mod:`.model` — the network, its target encoding and decoding (+ NMS);
+* :mod:`.refine` — its second stage: the learned sub-pixel refinement of each box edge;
 * :mod:`.weights` — saving/loading the shipped weights (format and model-version checks);
 * :mod:`.inference` — ``Detector``: image (H, W, 3) uint8 → boxes in image pixels;
 * :mod:`.train`, :mod:`.evaluate`, :mod:`.baseline_opencv`.

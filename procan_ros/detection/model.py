@@ -9,6 +9,10 @@ to stride 8, and one head on the stride-8 grid (40 × 24 cells at 320 × 192) pr
 * the box as distances (l, t, r, b) from the cell centre to the box edges, ``stride · exp(raw)``
   (FCOS-style; GIoU + L1 loss on the cells near the centre).
 
+Second stage (model version 2): :class:`~procan_ros.detection.refine.EdgeRefiner` (``refiner``)
+moves each decoded box edge to sub-pixel precision from a strip of the input image across it;
+:class:`~procan_ros.detection.inference.Detector` runs it after :func:`decode`.
+
 Decoding: sigmoid scores, 3 × 3 max-pool peak picking, score threshold, box voting (the boxes of
 the peak's 3 × 3 neighbours averaged, weighted by score — sub-pixel precision), then NMS by IoU.
 Coordinates out of :func:`decode` are *input-image edge coordinates* in px: x = 0 is the left
@@ -24,8 +28,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from procan_ros.detection.refine import EdgeRefiner
+
 MODEL_NAME = "cubenet"
-MODEL_VERSION = 1
+MODEL_VERSION = 2        # 2: + the edge refiner (``refiner.*``, :mod:`.refine`); 1 = one stage only
 STRIDE = 8
 
 
@@ -70,6 +76,9 @@ class CubeNet(nn.Module):
             self.head[-1].bias.zero_()
             self.head[-1].bias[0] = -4.6      # prior score 0.01
             self.head[-1].bias[1:] = 1.0      # ~ 2.7 cells to each edge
+        # second stage (model version 2), created last so that the one-stage layers draw the
+        # same initial weights as version 1 for a given seed; not part of forward()
+        self.refiner = EdgeRefiner()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (N, 3, H, W) RGB in [0, 1] → (N, 5, H/8, W/8): [score logit, l, t, r, b raw]."""

@@ -4,7 +4,9 @@ A weights file is a ``torch.save`` dict (loaded with ``weights_only=True``, so a
 code) with these keys:
 
 * ``format`` = ``"procan-cubesat-detector"``, ``format_version`` = 1;
-* ``model`` = ``"cubenet"``, ``model_version`` (must equal :data:`model.MODEL_VERSION`),
+* ``model`` = ``"cubenet"``, ``model_version`` (must equal :data:`model.MODEL_VERSION`; 2 = the
+  one-stage network plus the edge refiner, 1 = the one-stage network alone, only read by
+  :func:`load_backbone_state`),
   ``width`` (channel widths), ``input_size`` ([W, H] px the network was trained at);
 * ``state_dict`` (the un-fused CubeNet parameters and BN statistics);
 * ``recipe`` (the training command and settings), ``metrics`` (figures at save time), ``created``.
@@ -20,8 +22,8 @@ from procan_ros.detection.model import MODEL_NAME, MODEL_VERSION, CubeNet
 
 FORMAT = "procan-cubesat-detector"
 FORMAT_VERSION = 1
-DEFAULT_WEIGHTS = "cubesat_detector_v1.pt"
-HOW_TO_GET = ("the shipped weights are models/cubesat_detector_v1.pt in the procan_ros repository "
+DEFAULT_WEIGHTS = "cubesat_detector_v2.pt"
+HOW_TO_GET = ("the shipped weights are models/cubesat_detector_v2.pt in the procan_ros repository "
               "(share/procan_ros/models/ when installed); restore them with `git checkout -- models/` or "
               "reproduce them with `./procan detector-data` then `./procan train-detector` (README, "
               "section 'CubeSat detector')")
@@ -84,3 +86,22 @@ def load_weights(path: str | os.PathLike | None = None):
     meta["input_size"] = size
     meta["path"] = str(path)
     return model, meta
+
+
+def load_backbone_state(path: str | os.PathLike) -> dict:
+    """The one-stage layers' state dict (no ``refiner.*``) of a version-1 or version-2 weights file:
+    the starting point of ``procan train-detector --backbone`` (stage 2 only)."""
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"backbone weights not found: {path}")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise WeightsError(f"backbone weights {path} are unreadable ({type(exc).__name__})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("format_version") != FORMAT_VERSION \
+            or blob.get("model") != MODEL_NAME or blob.get("model_version") not in (1, MODEL_VERSION):
+        raise WeightsError(f"{path} is not a procan CubeSat detector weights file of model version 1 or "
+                           f"{MODEL_VERSION}")
+    return {"state_dict": {k: v for k, v in blob["state_dict"].items() if not k.startswith("refiner.")},
+            "width": blob["width"], "recipe": blob.get("recipe", {}), "metrics": blob.get("metrics", {}),
+            "model_version": blob["model_version"]}

@@ -11,9 +11,9 @@ waiting one and are counted as dropped. Publishes
 * ``/detector/debug_image`` (rgb8, boxes drawn; sensor-data QoS) when ``publish_debug_image``;
 * ``/diagnostics`` every ``diagnostics_period_s`` (wall clock): frames received / processed /
   dropped / rejected, processing latency (ms, median and p95 of the last 200 frames: image
-  conversion + inference + decoding), weights and settings.
+  conversion + inference + decoding + edge refinement), weights and settings.
 
-Parameters: ``weights`` (path; empty = the shipped ``models/cubesat_detector_v1.pt``),
+Parameters: ``weights`` (path; empty = the shipped ``models/cubesat_detector_v2.pt``),
 ``score_threshold``, ``nms_iou``, ``input_size`` ([w, h] px, multiples of 32), ``threads`` (torch
 CPU threads), ``tta_views`` (1, 2 or 4 mirrored views averaged: finer boxes for more CPU),
 ``max_detections``, ``publish_debug_image``, ``diagnostics_period_s``.
@@ -50,7 +50,7 @@ TO_RGB = {"rgb8": None, "bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, 
 class DetectorNode(Node):
     def __init__(self):
         super().__init__("detector")
-        weights = declare(self, "weights", "", "detector weights file; empty = the shipped models/cubesat_detector_v1.pt")
+        weights = declare(self, "weights", "", "detector weights file; empty = the shipped models/cubesat_detector_v2.pt")
         score = probability("score_threshold", declare(
             self, "score_threshold", 0.3, "operating score threshold in (0, 1]"))
         nms_iou = probability("nms_iou", declare(self, "nms_iou", 0.5, "NMS IoU threshold in (0, 1]"))
