@@ -1,8 +1,10 @@
 """Range-fusion benchmark: estimator update time, node latency (detection published → estimate
 received, through DDS), and the error figures of laser+size fusion, size only and laser only
-(box centre + laser) side by side, on world sweeps and synthetic sweeps.
+(box centre + laser) side by side, on world sweeps (``test/world_sweep.py``: two sweeps of the
+camera at 0.2-0.5 m from a static CubeSat, one at 0.25-0.45 m from a CubeSat drifting at
+0.02 m/s) and synthetic sweeps.
 
-    .venv/bin/python benchmarks/range_fusion_benchmark.py [--quick]
+    .venv/bin/python benchmarks/range_fusion_benchmark.py [--quick] [--no-node]
 
 Prints tables; asserts nothing (the tests do).
 """
@@ -24,11 +26,13 @@ from procan_ros.target_estimator import SensorModel, TargetTracker  # noqa: E402
 MODES = {"laser+size": dict(), "size only": dict(use_laser=False), "laser only": dict(use_size=False)}
 
 
-def world_errors(samples, mode):
+def world_errors(samples, mode, settle=2.0):
+    """RMS error (m), fraction of the time the 95 % ellipsoid holds the truth, mean NEES and the
+    number of estimates: while the laser is on the target (size only: all)."""
     from world_sweep import evaluate
-    rows = evaluate(samples, TargetTracker(model=SensorModel(pixel_std=1.0, **MODES[mode])))
+    rows = evaluate(samples, TargetTracker(model=SensorModel(pixel_std=1.0, **MODES[mode])), settle=settle)
     sel = rows if mode == "size only" else rows[rows[:, 3] > 0]
-    return math.sqrt(np.mean(sel[:, 1] ** 2)), float(np.mean(sel[:, 2] < 7.81)), len(sel)
+    return math.sqrt(np.mean(sel[:, 1] ** 2)), float(np.mean(sel[:, 2] < 7.81)), float(np.mean(sel[:, 2])), len(sel)
 
 
 def synthetic_errors(seed, mode):
@@ -36,7 +40,8 @@ def synthetic_errors(seed, mode):
     data = synth.sweep(np.random.default_rng(seed), laser=mode != "size only")
     tracker = TargetTracker(model=SensorModel(pixel_std=1.5, **MODES[mode]), seed=seed)
     errors, nees = synth.run(tracker, data)
-    return math.sqrt(np.mean(errors[20:] ** 2)), float(np.mean(nees[20:] < 7.81)), len(errors) - 20
+    return (math.sqrt(np.mean(errors[20:] ** 2)), float(np.mean(nees[20:] < 7.81)), float(np.mean(nees[20:])),
+            len(errors) - 20)
 
 
 def update_times(samples):
@@ -136,24 +141,30 @@ def node_latency(n=50):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="one world sweep, two synthetic seeds, no node")
+    ap.add_argument("--no-node", action="store_true", help="skip the node latency (DDS)")
     args = ap.parse_args()
-    from world_sweep import run_sweep
-    sweeps = [run_sweep(seed=0)]
+    from world_sweep import DRIFT_SWEEP, SWEEP_2, run_sweep
+    sweeps = {"world sweep 1": (run_sweep(seed=0), 2.0)}
     if not args.quick:
-        sweeps.append(run_sweep(seed=1, distances=(0.36, 0.32, 0.3, 0.34, 0.3, 0.36),
-                                azimuths=(10, -20, 15, -5, 25, 0)))
+        sweeps["world sweep 2"] = (run_sweep(seed=1, **SWEEP_2), 2.0)
+        sweeps["drifting"] = (run_sweep(**DRIFT_SWEEP), 3.0)
+    for name, (samples, _) in sweeps.items():
+        d = [s.camera_distance for s in samples if s.observation.detection is not None]
+        print(f"{name}: camera {min(d):.3f}-{max(d):.3f} m from the CubeSat centre, {len(d)} boxes, "
+              f"laser on the target in {np.mean([s.laser_on_target for s in samples]):.0%} of the samples")
     seeds = (1, 2) if args.quick else (1, 2, 3, 4, 5)
-    print("Position error of the estimate vs ground truth (RMS mm / fraction of time the 95 % ellipsoid "
-          "holds the truth / samples)")
-    print(f"{'mode':12s} | " + " | ".join(f"world sweep {i + 1:d}" for i in range(len(sweeps)))
-          + " | " + " | ".join(f"synthetic {s}" for s in seeds))
+    print("\nPosition error of the estimate vs ground truth (RMS mm / fraction of time the 95 % ellipsoid "
+          "holds the truth / mean NEES (3 = honest, less = conservative) / samples); laser+size and laser "
+          "only: while the laser is on the target")
+    print(f"{'mode':12s} | " + " | ".join(sweeps) + " | " + " | ".join(f"synthetic {s}" for s in seeds))
     for mode in MODES:
-        cells = [world_errors(sw, mode) for sw in sweeps] + [synthetic_errors(s, mode) for s in seeds]
-        print(f"{mode:12s} | " + " | ".join(f"{1e3 * r:5.1f} / {h:.2f} / {n}" for r, h, n in cells))
-    times = update_times(sweeps[0])
+        cells = [world_errors(samples, mode, settle) for samples, settle in sweeps.values()] \
+            + [synthetic_errors(s, mode) for s in seeds]
+        print(f"{mode:12s} | " + " | ".join(f"{1e3 * r:5.1f} / {h:.2f} / {m:.2f} / {n}" for r, h, m, n in cells))
+    times = update_times(sweeps["world sweep 1"][0])
     print("\nEstimator update time (1024 hypotheses, this CPU): "
           + ", ".join(f"{k} median {a:.2f} ms p95 {b:.2f} ms" for k, (a, b) in times.items()))
-    if not args.quick:
+    if not args.quick and not args.no_node:
         med, p95, n = node_latency()
         print(f"Node latency, detection published -> /target/estimate received: median {med:.1f} ms, "
               f"p95 {p95:.1f} ms ({n} estimates); add the detector's per-frame latency for image -> estimate")

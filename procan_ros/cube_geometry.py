@@ -2,8 +2,10 @@
 
 Used by the range-fusion filter (:mod:`procan_ros.target_estimator`): each hypothesis is a
 rotation of the cube (``rotations``: (N, 3, 3), cube frame → ``world``) and a centre ``c``
-(m, ``world``; (3,) shared or (N, 3) one per hypothesis). Functions return the predicted measurement per hypothesis and its
-Jacobian with respect to ``c`` (the orientation is not differentiated: the filter samples it).
+(m, ``world``; (3,) shared or (N, 3) one per hypothesis). Functions return the predicted
+measurement per hypothesis and its Jacobian with respect to ``c``; with ``rotation_jacobian=True``
+also the one with respect to a small rotation ``δθ`` (rad, about the ``world`` axes) of the
+hypothesis, R → exp([δθ]×) R (the filter refines each sampled orientation with it).
 
 Frames and units: camera poses are (position m, rotation matrix) of ``camera_optical`` in
 ``world`` (z forward, x right, y down); pixels (u right, v down) with the top-left pixel's centre at
@@ -21,16 +23,18 @@ MIN_DEPTH_M = 1e-3
 
 
 def box_edges(centre: np.ndarray, rotations: np.ndarray, half_edge: float, cam_p: np.ndarray,
-              cam_r: np.ndarray, fx: float, fy: float, cx: float, cy: float
-              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+              cam_r: np.ndarray, fx: float, fy: float, cx: float, cy: float, rotation_jacobian: bool = False
+              ) -> Tuple[np.ndarray, ...]:
     """The image box of the cube's silhouette per hypothesis.
 
     Returns ``edges`` (N, 4) = u_min, v_min, u_max, v_max (px), ``jacobian`` (N, 4, 3) of the
     edges w.r.t. the centre in ``world`` (px/m), and ``valid`` (N,) — False when a corner is not in
-    front of the camera (the box is then undefined).
+    front of the camera (the box is then undefined); with ``rotation_jacobian`` also (N, 4, 3) of
+    the edges w.r.t. δθ (px/rad): a corner at offset r from the centre moves by δθ × r.
     """
     centre = np.reshape(centre, (-1, 1, 3))  # one centre, or one per hypothesis
-    corners = centre + np.einsum("nij,kj->nki", rotations, half_edge * CORNER_SIGNS)  # (N, 8, 3)
+    offsets = np.einsum("nij,kj->nki", rotations, half_edge * CORNER_SIGNS)          # (N, 8, 3)
+    corners = centre + offsets
     pc = (corners - cam_p) @ cam_r                                                   # camera frame
     z = pc[..., 2]
     valid = np.all(z > MIN_DEPTH_M, axis=1)
@@ -45,16 +49,21 @@ def box_edges(centre: np.ndarray, rotations: np.ndarray, half_edge: float, cam_p
     i_vmin, i_vmax = np.argmin(v, axis=1), np.argmax(v, axis=1)
     edges = np.stack([u[rows, i_umin], v[rows, i_vmin], u[rows, i_umax], v[rows, i_vmax]], axis=1)
     jac = np.stack([ju[rows, i_umin], jv[rows, i_vmin], ju[rows, i_umax], jv[rows, i_vmax]], axis=1)
-    return edges, jac, valid
+    if not rotation_jacobian:
+        return edges, jac, valid
+    r = np.stack([offsets[rows, i_umin], offsets[rows, i_vmin], offsets[rows, i_umax], offsets[rows, i_vmax]], axis=1)
+    return edges, jac, valid, np.cross(r, jac)  # d(J·(δθ × r)) = δθ · (r × J)
 
 
 def ray_hits(centre: np.ndarray, rotations: np.ndarray, half_edge: float, origin: np.ndarray,
-             direction: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+             direction: np.ndarray, rotation_jacobian: bool = False) -> Tuple[np.ndarray, ...]:
     """Where a ray (``origin`` m, unit ``direction``, ``world``) enters the cube per hypothesis.
 
     Returns ``distance`` (N,) from the origin (m; +inf for a miss), ``jacobian`` (N, 3) of that
     distance w.r.t. the centre (dt/dc = n / (n·d) for the entry face's outward normal n; zero for
-    a miss) and ``hit`` (N,) bool. Slab method in each hypothesis' cube frame.
+    a miss) and ``hit`` (N,) bool; with ``rotation_jacobian`` also (N, 3) w.r.t. δθ (m/rad): the
+    entry face turns about the centre, dt/dδθ = ((p − c) × n) / (n·d) at the entry point p. Slab
+    method in each hypothesis' cube frame.
     """
     rel = np.broadcast_to(origin - np.reshape(centre, (-1, 3)), (len(rotations), 3))
     o = np.einsum("nji,nj->ni", rotations, rel)       # Rᵀ (origin − c)
@@ -77,5 +86,9 @@ def ray_hits(centre: np.ndarray, rotations: np.ndarray, half_edge: float, origin
     normal = rotations[rows, :, axis] * sign[:, None]  # (N, 3) in world
     n_dot_d = normal @ direction
     with np.errstate(divide="ignore", invalid="ignore"):
-        jac = np.where(hit[:, None], normal / n_dot_d[:, None], 0.0)
-    return np.where(hit, near, np.inf), np.nan_to_num(jac), hit
+        jac = np.nan_to_num(np.where(hit[:, None], normal / n_dot_d[:, None], 0.0))
+    dist = np.where(hit, near, np.inf)
+    if not rotation_jacobian:
+        return dist, jac, hit
+    entry = origin + np.where(hit, near, 0.0)[:, None] * direction - np.reshape(centre, (-1, 3))  # p − c
+    return dist, jac, hit, np.where(hit[:, None], np.cross(entry, normal) / np.where(hit, n_dot_d, 1.0)[:, None], 0.0)

@@ -14,9 +14,14 @@ hypothesis predicts the exact box edges (the extreme projected corners) and the 
 point (:mod:`procan_ros.cube_geometry`); the filter is a Gaussian-sum (one Kalman update per
 hypothesis with a shared prior on the centre, then moment-matched) whose hypothesis weights
 learn the orientation as the camera moves. The spread of the hypotheses enters the covariance,
-so it stays honest while the orientation is ambiguous. A systematic resample with a small
-rotation jitter keeps the cloud alive; the jitter is seeded from the stamp, so re-filtering the
-same measurements gives bit-identical results.
+so it stays honest while the orientation is ambiguous. Each hypothesis' Kalman filter also
+estimates a small correction of its orientation (prior std ``orientation_std_rad``; the box
+edges' and laser's Jacobians w.r.t. it), folded into the hypothesis after each update: box edges
+with 1 px noise pin the orientation down far more finely than 1024 hypotheses (~5° apart modulo
+the cube's symmetries) sample it, and with each hypothesis taken as exact the few that fit best
+took all the weight and published a confident, centimetres-off centre (size only). A systematic
+resample with a small rotation jitter keeps the cloud alive; the jitter is seeded from the
+stamp, so re-filtering the same measurements gives bit-identical results.
 
 Measurements (:class:`Observation`): a detection box (edges touching the image border are
 dropped), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
@@ -50,6 +55,10 @@ SILHOUETTE_STD = EDGE_M * (math.sqrt(3) - 1) / math.sqrt(12)  # uniform over tha
 HALF_DEPTH_MEAN = EDGE_M * (0.5 + math.sqrt(3) / 2) / 2     # face to centre along the ray
 HALF_DEPTH_STD = EDGE_M * (math.sqrt(3) / 2 - 0.5) / math.sqrt(12)
 CHI2_3DOF_GATE = 16.27  # 99.9 %
+STATE = 9  # per hypothesis: centre, orientation correction (the measured part, first), velocity
+C, TH, V = slice(0, 3), slice(3, 6), slice(6, 9)
+MEASURED = slice(0, 6)
+CENTRE_VELOCITY = np.r_[0:3, 6:9]
 
 
 @dataclass(frozen=True)
@@ -190,19 +199,24 @@ class Observation:
 
 @dataclass
 class TrackState:
-    """Rao-Blackwellised state: per orientation hypothesis a Kalman estimate of the centre and
-    velocity (``xs`` (N, 6) m, m/s in world; ``ps`` (N, 6, 6)) and a weight. ``x``/``p`` are the
-    moment-matched mixture (what is published)."""
+    """Rao-Blackwellised state: per orientation hypothesis a Kalman estimate of the centre, the
+    velocity and a small correction δθ of the hypothesis' orientation (``xs`` (N, 9): centre m,
+    δθ rad about the world axes, velocity m/s in world; ``ps`` (N, 9, 9)) and a weight. The
+    correction is folded into ``rotations`` after each update (its mean is then zero; its covariance stays: how far the
+    orientation may still be from the hypothesis). ``x``/``p`` are the moment-matched mixture of
+    centre and velocity (what is published)."""
 
     stamp: float
     xs: np.ndarray
     ps: np.ndarray
     rotations: np.ndarray  # (N, 3, 3) orientation hypotheses, cube → world
     log_w: np.ndarray      # (N,) normalised log weights
+    updates: int = 0       # observations applied since the track started
 
     @cached_property
     def _mixture(self) -> Tuple[np.ndarray, np.ndarray]:
-        return _collapse(np.exp(self.log_w), self.xs, self.ps)
+        cv = CENTRE_VELOCITY
+        return _collapse(np.exp(self.log_w), self.xs[:, cv], self.ps[:, cv][:, :, cv])
 
     @property
     def x(self) -> np.ndarray:
@@ -234,9 +248,9 @@ def mean_orientation(rotations: np.ndarray, weights: np.ndarray) -> Tuple[np.nda
     of the hypotheses about it (rotation vectors of R_k R̄ᵀ, i.e. about the ``world`` axes).
     Each hypothesis is first replaced by its symmetric equivalent nearest to the best one."""
     best = rotations[int(np.argmax(weights))]
-    cand = np.einsum("nij,sjk->nsik", rotations, CUBE_SYMMETRIES)             # (N, 24, 3, 3)
-    score = np.einsum("ij,nsij->ns", best, cand)                               # tr(Bᵀ R S)
-    aligned = cand[np.arange(len(rotations)), np.argmax(score, axis=1)]
+    m = np.swapaxes(rotations, 1, 2) @ best                                    # Rᵀ B (N, 3, 3)
+    score = m.reshape(-1, 9) @ CUBE_SYMMETRIES.reshape(-1, 9).T                # tr(Bᵀ R S) = Σ (Rᵀ B) ⊙ S
+    aligned = rotations @ CUBE_SYMMETRIES[np.argmax(score, axis=1)]
     u, _, vt = np.linalg.svd(np.einsum("n,nij->ij", weights, aligned))
     mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
     dev = Rotation.from_matrix(aligned @ mean.T).as_rotvec()
@@ -264,13 +278,18 @@ def _collapse(w: np.ndarray, xk: np.ndarray, pk: np.ndarray) -> Tuple[np.ndarray
     return x, 0.5 * (p + p.T)
 
 
-def _kalman_batch(xs, ps, h, jac3, z, r):
-    """One Kalman update per hypothesis: priors ``xs`` (N, 6), ``ps`` (N, 6, 6), predicted
-    ``h`` (N, m) with Jacobian w.r.t. the centre ``jac3`` (N, m, 3), measurement ``z`` (m,),
-    noise ``r`` (m, m). Returns posterior means (N, 6), covariances (N, 6, 6), log likelihoods
-    (N,) and Mahalanobis distances² (N,)."""
-    pht = ps[:, :, :3] @ np.swapaxes(jac3, 1, 2)         # P Hᵀ (N, 6, m)
-    s = jac3 @ pht[:, :3, :] + r                          # (N, m, m)
+def _kalman_batch(xs, ps, h, jac_c, z, r, jac_r=None):
+    """One Kalman update per hypothesis: priors ``xs`` (N, 9), ``ps`` (N, 9, 9), predicted
+    ``h`` (N, m) with Jacobians w.r.t. the centre ``jac_c`` (N, m, 3) and the orientation
+    correction ``jac_r`` (N, m, 3; None: not observed), measurement ``z`` (m,), noise ``r`` (m, m).
+    Returns posterior means (N, 9), covariances (N, 9, 9), log likelihoods (N,) and Mahalanobis
+    distances² (N,)."""
+    if jac_r is None:
+        jac, sub = jac_c, C
+    else:
+        jac, sub = np.concatenate([jac_c, jac_r], axis=2), MEASURED
+    pht = ps[:, :, sub] @ np.swapaxes(jac, 1, 2)         # P Hᵀ (N, 9, m)
+    s = jac @ pht[:, sub, :] + r                          # H P Hᵀ + R (N, m, m)
     s_inv = np.linalg.inv(s)
     nu = z - h
     s_nu = (s_inv @ nu[:, :, None])[..., 0]
@@ -281,6 +300,22 @@ def _kalman_batch(xs, ps, h, jac3, z, r):
     xk = xs + (pht @ s_nu[:, :, None])[..., 0]
     pk = ps - gain @ np.swapaxes(pht, 1, 2)
     return xk, 0.5 * (pk + np.swapaxes(pk, 1, 2)), loglik, d2
+
+
+def _rotate(rotvecs: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """exp([δθ]×) R per hypothesis (δθ about the world axes)."""
+    return Rotation.from_rotvec(rotvecs).as_matrix() @ rotations
+
+
+def _fold(st: TrackState) -> TrackState:
+    """Move each hypothesis' orientation correction into its rotation (the correction's mean is
+    then zero; its covariance is kept)."""
+    if not np.any(st.xs[:, TH]):
+        return st
+    xs = st.xs.copy()
+    rot = _rotate(xs[:, TH], st.rotations)
+    xs[:, TH] = 0.0
+    return TrackState(st.stamp, xs, st.ps, rot, st.log_w, st.updates)
 
 
 @dataclass
@@ -298,11 +333,14 @@ class TargetTracker:
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
     hypotheses: int = 1024           # orientation hypotheses kept while tracking
     initial_hypotheses: int = 8192   # drawn at track start (the first resample thins them)
+    initial_updates: int = 2         # ... at the latest after this many observations (each costs ~8×)
     resample_ess: float = 0.5        # resample when the effective sample size drops below this fraction
     jitter_rad: float = 0.01         # rotation jitter of resampled hypotheses (rad)
     rotation_diffusion: float = 0.002  # orientation random walk (rad/√s): a pushed CubeSat turns
+    orientation_std_rad: float = 0.04  # prior std of each hypothesis' orientation correction (rad);
+    #                                    0: hypotheses taken as exact (no correction, nor random walk)
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
-    iterate_above_m: float = 0.005   # ... i.e. while the centre's std exceeds this (m)
+    iterate_above_m: float = 0.005   # ... i.e. while a hypothesis' centre std (weighted RMS) exceeds this (m)
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
     max_gated_in_a_row: int = 10     # this many detections gated out in a row (and no laser reading on the cube between): restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
@@ -392,8 +430,9 @@ class TargetTracker:
         if st is None:
             return None
         cov = st.p[:3, :3] + np.eye(3) * self.covariance_floor_m ** 2
-        rot, rot_cov = mean_orientation(st.rotations, np.exp(st.log_w))
-        rot_cov = rot_cov + np.eye(3) * self.orientation_floor_rad ** 2
+        w = np.exp(st.log_w)
+        rot, rot_cov = mean_orientation(st.rotations, w)
+        rot_cov = rot_cov + np.einsum("n,nij->ij", w, st.ps[:, TH, TH]) + np.eye(3) * self.orientation_floor_rad ** 2
         return Estimate(st.stamp, st.x[:3].copy(), st.x[3:].copy(), cov, rot, rot_cov)
 
     def orientation_spread(self) -> float:
@@ -435,15 +474,23 @@ class TargetTracker:
         return np.random.default_rng([self.seed, salt, int(round(stamp * 1e6)) & 0xFFFFFFFFFFFF])
 
     def _predict(self, st: TrackState, t: float, diffuse: bool = True) -> TrackState:
+        """Constant-velocity prediction; ``diffuse``: the orientation random walk enters each
+        hypothesis' orientation covariance."""
         dt = max(0.0, t - st.stamp)
-        f = np.eye(6)
-        f[:3, 3:] = np.eye(3) * dt
-        q1 = np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]]) * self.accel_std ** 2
-        rot = st.rotations
-        if diffuse and dt > 0 and self.rotation_diffusion > 0:
-            noise = self._rng(t, 1).normal(0.0, self.rotation_diffusion * math.sqrt(dt), (len(rot), 3))
-            rot = rot @ Rotation.from_rotvec(noise).as_matrix()
-        return TrackState(t, st.xs @ f.T, f @ st.ps @ f.T + np.kron(q1, np.eye(3)), rot, st.log_w)
+        xs = st.xs.copy()
+        xs[:, C] += dt * xs[:, V]
+        ps = st.ps.copy()               # F P Fᵀ with F = I + dt (centre ← velocity):
+        ps[:, C, :] += dt * ps[:, V, :]  # rows, then columns
+        ps[:, :, C] += dt * ps[:, :, V]
+        a2 = self.accel_std ** 2
+        i3 = np.eye(3)
+        ps[:, C, C] += dt ** 4 / 4 * a2 * i3
+        ps[:, C, V] += dt ** 3 / 2 * a2 * i3
+        ps[:, V, C] += dt ** 3 / 2 * a2 * i3
+        ps[:, V, V] += dt ** 2 * a2 * i3
+        if diffuse:
+            ps[:, TH, TH] += self.rotation_diffusion ** 2 * dt * i3
+        return TrackState(t, xs, ps, st.rotations, st.log_w, st.updates)
 
     def _start(self, obs: Observation) -> Optional[TrackState]:
         if obs.detection is None:
@@ -452,16 +499,17 @@ class TargetTracker:
                                obs.laser_range if self.model.use_laser else None, self.model)
         if m is None:
             return None
-        p = np.zeros((6, 6))
-        p[:3, :3] = 4.0 * m.covariance  # σ × 2: the same detection is applied again below
-        p[3:, 3:] = np.eye(3) * self.initial_velocity_std ** 2
+        p = np.zeros((STATE, STATE))
+        p[C, C] = 4.0 * m.covariance  # σ × 2: the same detection is applied again below
+        p[V, V] = np.eye(3) * self.initial_velocity_std ** 2
+        p[TH, TH] = np.eye(3) * self.orientation_std_rad ** 2
         if self.initial_rotations is not None:
             rot = np.array(self.initial_rotations, dtype=float).reshape(-1, 3, 3)
         else:
             rot = Rotation.random(int(max(self.initial_hypotheses, self.hypotheses)),
                                   random_state=self._rng(0.0, 2)).as_matrix()
         n = len(rot)
-        x = np.concatenate([m.position, np.zeros(3)])
+        x = np.concatenate([m.position, np.zeros(6)])  # centre, δθ = 0, velocity 0
         return TrackState(obs.stamp, np.tile(x, (n, 1)), np.tile(p, (n, 1, 1)), rot,
                           np.full(n, -math.log(n)))
 
@@ -485,7 +533,7 @@ class TargetTracker:
             st, info.laser_on_target = self._laser_update(st, obs)
         elif obs.detection is None:
             return st, UpdateInfo(False, "laser not used")
-        return self._resample(st), info
+        return self._resample(replace(st, updates=st.updates + 1)), info
 
     def _detection_update(self, st: TrackState, obs: Observation) -> Tuple[Optional[TrackState], UpdateInfo]:
         k, det, mdl = obs.intrinsics, obs.detection, self.model
@@ -504,14 +552,19 @@ class TargetTracker:
             return None, UpdateInfo(False, "box cut by the image border")
         r = mdl.pixel_std ** 2 * (a @ a.T)
         # iterated EKF: re-linearise the box edges at the updated centre while it is uncertain
-        spread = float(np.sqrt(np.max(np.trace(st.ps[:, :3, :3], axis1=1, axis2=2))))
+        spread = float(np.sqrt(np.exp(st.log_w) @ np.trace(st.ps[:, C, C], axis1=1, axis2=2)))  # typical hypothesis
         iterations = self.max_iterations if spread > self.iterate_above_m else 1
-        x_lin = st.xs
-        for _ in range(iterations):
-            edges, jac, valid = box_edges(x_lin[:, :3], st.rotations, 0.5 * self.edge_m, obs.camera[0],
-                                          obs.camera[1], k.fx, k.fy, k.cx, k.cy)
-            h = edges @ a.T + np.einsum("nmi,ni->nm", a @ jac, st.xs[:, :3] - x_lin[:, :3])
-            xk, pk, loglik, d2 = _kalman_batch(st.xs, st.ps, h, a @ jac, a @ z, r)
+        refine = self.orientation_std_rad > 0
+        x_lin, rot_lin = st.xs, st.rotations
+        for i in range(iterations):
+            if refine and i > 0:
+                rot_lin = _rotate(x_lin[:, TH], st.rotations)
+            edges, jac, valid, jac_r = box_edges(x_lin[:, C], rot_lin, 0.5 * self.edge_m, obs.camera[0],
+                                                 obs.camera[1], k.fx, k.fy, k.cx, k.cy, rotation_jacobian=True)
+            h = edges @ a.T + np.einsum("nmi,ni->nm", a @ jac, st.xs[:, C] - x_lin[:, C])
+            if refine:
+                h = h + np.einsum("nmi,ni->nm", a @ jac_r, st.xs[:, TH] - x_lin[:, TH])
+            xk, pk, loglik, d2 = _kalman_batch(st.xs, st.ps, h, a @ jac, a @ z, r, a @ jac_r if refine else None)
             x_lin = xk
         loglik = np.where(valid, loglik, -np.inf)
         plausible = st.log_w > np.max(st.log_w) - math.log(1e3)
@@ -519,22 +572,24 @@ class TargetTracker:
         if not best <= chi2.ppf(self.gate_prob, len(a)):
             return None, UpdateInfo(False, "gated out", d2=best)
         log_w = _normalise(st.log_w + self.weight_tempering * loglik)
-        return TrackState(st.stamp, xk, pk, st.rotations, log_w), UpdateInfo(True, d2=best)
+        return _fold(TrackState(st.stamp, xk, pk, st.rotations, log_w, st.updates)), UpdateInfo(True, d2=best)
 
     def _laser_update(self, st: TrackState, obs: Observation) -> Tuple[TrackState, float]:
         """Mixture update with a laser reading: per hypothesis, the reading came from the cube
         (if the beam enters it) or is clutter; no return (+inf) only re-weights."""
         mdl = self.model
         origin, rot = obs.laser
-        dist, jac, hit = ray_hits(st.xs[:, :3], st.rotations, 0.5 * self.edge_m, origin, rot[:, 0])
+        dist, jac, hit, jac_r = ray_hits(st.xs[:, C], st.rotations, 0.5 * self.edge_m, origin, rot[:, 0],
+                                         rotation_jacobian=True)
         reading = float(obs.laser_range)
         if not math.isfinite(reading):
             lik = np.where(hit, mdl.laser_miss_prob, 1.0)
             log_w = _normalise(st.log_w + np.log(lik))
-            return TrackState(st.stamp, st.xs, st.ps, st.rotations, log_w), 0.0
+            return TrackState(st.stamp, st.xs, st.ps, st.rotations, log_w, st.updates), 0.0
         safe = np.where(hit, dist, reading)
         xk, pk, loglik, _ = _kalman_batch(st.xs, st.ps, safe[:, None], jac[:, None, :], np.array([reading]),
-                                          np.array([[mdl.laser_std ** 2]]))
+                                          np.array([[mdl.laser_std ** 2]]),
+                                          jac_r[:, None, :] if self.orientation_std_rad > 0 else None)
         clutter = mdl.laser_clutter_prob / mdl.laser_max_range
         from_cube = np.where(hit, (1.0 - mdl.laser_clutter_prob - mdl.laser_miss_prob) * np.exp(loglik), 0.0)
         lik = from_cube + clutter
@@ -544,20 +599,23 @@ class TargetTracker:
         pm = rho[:, None, None] * pk + (1 - rho)[:, None, None] * st.ps \
             + (rho * (1 - rho))[:, None, None] * np.einsum("ni,nj->nij", dx, dx)
         log_w = _normalise(st.log_w + np.log(lik))
-        return TrackState(st.stamp, xm, pm, st.rotations, log_w), float(np.exp(log_w) @ rho)
+        return _fold(TrackState(st.stamp, xm, pm, st.rotations, log_w, st.updates)), float(np.exp(log_w) @ rho)
 
     def _resample(self, st: TrackState) -> TrackState:
         w = np.exp(st.log_w)
         n = int(self.hypotheses)
         ess = 1.0 / np.sum(w ** 2)
-        if ess >= self.resample_ess * min(n, len(w)) and not (len(w) > n and ess < n):
+        thin = len(w) > n and (ess < n or st.updates >= self.initial_updates)
+        if ess >= self.resample_ess * min(n, len(w)) and not thin:
             return st
         rng = self._rng(st.stamp, 3)
         positions = (rng.random() + np.arange(n)) / n
         idx = np.minimum(np.searchsorted(np.cumsum(w), positions), len(w) - 1)
         jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (n, 3))).as_matrix()
-        return TrackState(st.stamp, st.xs[idx], st.ps[idx], st.rotations[idx] @ jitter,
-                          np.full(n, -math.log(n)))
+        ps = st.ps[idx]  # (a copy)
+        if self.orientation_std_rad > 0:
+            ps[:, TH, TH] += np.eye(3) * self.jitter_rad ** 2  # the jitter is orientation noise
+        return TrackState(st.stamp, st.xs[idx], ps, st.rotations[idx] @ jitter, np.full(n, -math.log(n)), st.updates)
 
     # --- history ------------------------------------------------------------------------------
     def _refilter(self, idx: int, new: Observation) -> UpdateInfo:

@@ -5,6 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from scipy.spatial.transform import Rotation
+
+from procan_ros.cube_geometry import box_edges, ray_hits
 from procan_ros.target_estimator import (Detection, Intrinsics, Observation,
                                          TargetTracker, centre_measurement)
 
@@ -109,22 +112,61 @@ def test_size_only_is_within_two_centimetres(seed):
     assert np.mean(nees[20:] < 7.81) > 0.9
 
 
+def _single_hypothesis_run(cube_rot, laser, **kw):
+    tracker = TargetTracker(hypotheses=1, initial_rotations=cube_rot, jitter_rad=0.0, rotation_diffusion=0.0, **kw)
+    data = sweep(np.random.default_rng(1), laser=laser)
+    errors, nees = [], []
+    for (t, truth, _), obs in zip(data, observations(data)):
+        if tracker.add(obs):
+            st = tracker.estimate()
+            e = st.x[:3] - truth
+            errors.append(np.linalg.norm(e))
+            nees.append(e @ np.linalg.solve(st.p[:3, :3], e))
+    angle = Rotation.from_matrix(tracker.state.rotations[0] @ SWEEP_CUBE_ROT.T).magnitude()
+    return np.array(errors[20:]), np.array(nees[20:]), angle
+
+
 def test_the_true_orientation_gives_millimetres_in_both_modes():
     """The measurement model itself is exact: with the cube's orientation known (one hypothesis,
     no jitter) laser fusion and size only both reach ~1-2 mm with an honest covariance."""
-    cube_rot = SWEEP_CUBE_ROT
     for laser, bound in ((True, 0.003), (False, 0.004)):
-        tracker = TargetTracker(hypotheses=1, initial_rotations=cube_rot, jitter_rad=0.0, rotation_diffusion=0.0)
-        data = sweep(np.random.default_rng(1), laser=laser)
-        errors, nees = [], []
-        for (t, truth, _), obs in zip(data, observations(data)):
-            if tracker.add(obs):
-                st = tracker.estimate()
-                e = st.x[:3] - truth
-                errors.append(np.linalg.norm(e))
-                nees.append(e @ np.linalg.solve(st.p[:3, :3], e))
-        assert rms(np.array(errors[20:])) < bound
-        assert np.mean(np.array(nees[20:]) < 7.81) > 0.9
+        errors, nees, _ = _single_hypothesis_run(SWEEP_CUBE_ROT, laser)
+        assert rms(errors) < bound
+        assert np.mean(nees < 7.81) > 0.9
+
+
+@pytest.mark.parametrize("laser", [True, False], ids=["laser+size", "size only"])
+def test_a_hypothesis_a_few_degrees_off_is_corrected(laser):
+    """Each hypothesis' filter refines its orientation: one hypothesis 3° off converges to the
+    truth with an honest covariance; taken as exact (``orientation_std_rad=0``) it stays 3° off
+    and its covariance is overconfident — what left size only centimetres off in the world."""
+    off = Rotation.from_rotvec([0.03, -0.04, 0.02]).as_matrix() @ SWEEP_CUBE_ROT
+    errors, nees, angle = _single_hypothesis_run(off, laser)
+    assert rms(errors) < 0.002
+    assert np.mean(nees < 7.81) > 0.9
+    assert angle < np.radians(1)
+    errors, nees, angle = _single_hypothesis_run(off, laser, orientation_std_rad=0.0)
+    assert np.mean(nees < 7.81) < 0.5
+    assert angle > np.radians(3)
+
+
+def test_rotation_jacobians_match_finite_differences():
+    rng = np.random.default_rng(0)
+    rot = Rotation.random(40, random_state=1).as_matrix()
+    centre = np.array([0.3, 0.0, 0.4]) + rng.normal(0, 0.01, (40, 3))
+    cam_p = np.array([0.0, 0.02, 0.3])
+    cam_r = look_at(cam_p, np.array([0.3, 0.0, 0.4]))
+    edges, _, _, jac = box_edges(centre, rot, 0.05, cam_p, cam_r, K.fx, K.fy, K.cx, K.cy, rotation_jacobian=True)
+    origin, direction = cam_p, cam_r[:, 2]
+    dist, _, hit, jac_las = ray_hits(centre, rot, 0.05, origin, direction, rotation_jacobian=True)
+    assert hit.sum() > 10
+    eps = 1e-6
+    for k in range(3):
+        turn = Rotation.from_rotvec(np.eye(3)[k] * eps).as_matrix() @ rot
+        moved = box_edges(centre, turn, 0.05, cam_p, cam_r, K.fx, K.fy, K.cx, K.cy)[0]
+        np.testing.assert_allclose((moved - edges) / eps, jac[:, :, k], atol=1e-2)  # px/rad, of ~100
+        moved = ray_hits(centre, turn, 0.05, origin, direction)[0]
+        np.testing.assert_allclose(((moved - dist) / eps)[hit], jac_las[hit, k], atol=1e-5)
 
 
 def test_a_drifting_target_is_tracked():

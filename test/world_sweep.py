@@ -6,7 +6,9 @@ Boxes are the ground-truth silhouette boxes (the CubeSat's corners projected thr
 camera model, plus Gaussian edge noise): the detector's stand-in until it lands. The camera and
 laser poses given to the filter come from the *measured* joints and base pose through the
 foundation model's forward kinematics (:class:`procan_ros.sensor_poses.SensorPoses`), as in the
-node; the readings come from PyBullet (laser ray test with its noise and dropouts).
+node; the readings come from PyBullet (laser ray test with its noise and dropouts). The arm
+follows a scripted camera path (:class:`CameraScript`; :data:`SWEEP_1`, :data:`SWEEP_2`: 0.2-0.5 m
+from the CubeSat centre; :data:`DRIFT_SWEEP`: a drifting CubeSat at 0.25-0.45 m).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from typing import List, Optional
 
 import numpy as np
 import pybullet
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
@@ -47,31 +50,102 @@ class SweepSample:
     laser_on_target: bool      # the reading is finite and within 2 cm of the true face distance
 
 
-def camera_waypoints(target: np.ndarray, distances, azimuths_deg, joints0) -> List[np.ndarray]:
-    """Joint configurations (fixed-base IK) putting the camera at each distance from the target,
-    looking at it, from directions turned by each azimuth about world z from the target→J1 line."""
-    model = dynamics.build_model()
-    data = model.createData()
-    cfg = load_controller_config()
-    robot = load_robot_config()
+def camera_direction(azimuth_deg: float, elevation_deg: float, target: np.ndarray) -> np.ndarray:
+    """Unit vector from the target towards the camera: the target→J1 line turned up by the
+    elevation (about the horizontal axis across it: towards the horizontal, behind the base), then
+    by the azimuth about world z."""
     shoulder = np.array([0.116, 0.0, 0.0])
-    base_dir = shoulder - target
-    base_dir /= np.linalg.norm(base_dir)
-    out, q = [], np.asarray(joints0, dtype=float)
-    for d, az in zip(distances, azimuths_deg):
-        c, s = math.cos(math.radians(az)), math.sin(math.radians(az))
-        toward_cam = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ base_dir
-        look = -toward_cam
-        tcp_goal = target + toward_cam * (d - CAMERA_TO_TCP)
-        q, _, _ = solve_ik(model, data, q, tcp_goal, look, settings=cfg.ik, joint_limit=robot.joint_limit)
-        out.append(q.copy())
-    return out
+    v = shoulder - target
+    v /= np.linalg.norm(v)
+    across = np.cross(v, [0.0, 0.0, 1.0])
+    across /= np.linalg.norm(across)
+    v = Rotation.from_rotvec(across * math.radians(elevation_deg)).apply(v)
+    return Rotation.from_rotvec([0.0, 0.0, math.radians(azimuth_deg)]).apply(v)
 
 
-def run_sweep(scenario: str = "exp2_1", duration: float = 14.0, pixel_std: float = 1.0, seed: int = 0,
+def _square_to_axes(look: np.ndarray) -> np.ndarray:
+    """Tool orientation (``tcp``/``link6`` axes in world) looking along ``look`` with the tool's y
+    as close to world y as it goes: for a look in the world x-z plane the cage's walls are then
+    square to an axis-aligned CubeSat's y faces (rolled 45° its diagonal would touch them), and to
+    the others when looking along x or z."""
+    x = look / np.linalg.norm(look)
+    y = np.array([0.0, 1.0, 0.0]) - x[1] * x
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+class CameraScript:
+    """The scripted camera motion: waypoints (distance m, azimuth °, elevation °; see
+    :func:`camera_direction`) about the CubeSat, one per segment of ``duration / len`` s. In each
+    segment the camera moves from the previous waypoint to this one in spherical coordinates about
+    the (true, possibly drifting) target over the first ``move_fraction`` of the segment (smooth
+    step), then holds; the arm follows by fixed-base IK re-solved every ``replan_s`` with the
+    measured base pose (the free base turns as the arm moves: a plan made once for the initial
+    base pose leaves the camera centimetres off) and seeded with the last solution (no wrist
+    flips between waypoints)."""
+
+    def __init__(self, distances, azimuths, elevations, duration: float, move_fraction: float = 0.6,
+                 replan_s: float = 0.1):
+        self.way = np.column_stack([distances, azimuths, elevations]).astype(float)
+        self.seg = duration / len(self.way)
+        self.move_fraction = move_fraction
+        self.replan_s = replan_s
+        self.model = dynamics.build_model()
+        self.data = self.model.createData()
+        self.cfg = load_controller_config()
+        self.limit = load_robot_config().joint_limit
+        self.q = IK_SEED.copy()
+        self.next_plan = 0.0
+        self.reference: Optional[np.ndarray] = None
+
+    def goal(self, t: float) -> np.ndarray:
+        """(distance, azimuth, elevation) of the camera at time ``t``."""
+        w = min(int(t / self.seg), len(self.way) - 1)
+        if w == 0:
+            return self.way[0]
+        s = min(1.0, max(0.0, (t - w * self.seg) / (self.move_fraction * self.seg)))
+        s = s * s * (3.0 - 2.0 * s)
+        return (1.0 - s) * self.way[w - 1] + s * self.way[w]
+
+    def joints(self, t: float, target: np.ndarray, base_position, base_quaternion) -> np.ndarray:
+        if t + 1e-9 >= self.next_plan:
+            self.next_plan += self.replan_s
+            d, az, el = self.goal(t)
+            if self.reference is None:
+                self.reference = np.array(target, dtype=float)  # directions fixed in world
+            toward_cam = camera_direction(az, el, self.reference)
+            self.q, _, _ = solve_ik(self.model, self.data, self.q, target + toward_cam * (d - CAMERA_TO_TCP),
+                                    None, settings=self.cfg.ik, joint_limit=self.limit,
+                                    target_rotation=_square_to_axes(-toward_cam),
+                                    base_position=base_position, base_quaternion=base_quaternion)
+        return self.q
+
+
+# Two sweeps covering 0.2-0.5 m of camera distance from the CubeSat centre (exp2_1), the camera
+# upright, from behind and above the base (elevation 45-55° from the target->J1 line, i.e. looking
+# 10-20° up at the CubeSat: along the target->J1 line the arm cannot hold the camera farther than
+# ~0.37 m), in to 0.2 m (the cube's near face then 0.15 m from the camera, 4 cm inside the tool's
+# cage; more oblique, or turning about it there, its faces would touch the cage) and back out
+# along the same line.
+SWEEP_1 = dict(distances=(0.45, 0.5, 0.4, 0.3, 0.22, 0.2, 0.3, 0.45),
+               azimuths=(0, 10, -10, 15, 0, 0, 0, -15),
+               elevations=(45, 45, 45, 45, 65, 65, 65, 45))
+SWEEP_2 = dict(distances=(0.5, 0.42, 0.34, 0.28, 0.21, 0.2, 0.3, 0.42),
+               azimuths=(-10, 15, -15, 10, 0, 0, 0, -5),
+               elevations=(45, 45, 45, 45, 65, 65, 65, 45))
+# A CubeSat drifting at 0.02 m/s (18 cm over the sweep), the camera at 0.25-0.45 m: the cube does
+# not enter the cage (closer in, the arm lags the moving target and the cage touches it).
+DRIFT_SWEEP = dict(duration=12.0, velocity=np.array([0.0, 0.014, 0.014]),
+                   distances=(0.45, 0.36, 0.28, 0.25, 0.34, 0.45), azimuths=(0, 10, -5, 0, -10, 0),
+                   elevations=(45, 45, 50, 55, 50, 45))
+
+
+def run_sweep(scenario: str = "exp2_1", duration: float = 18.0, pixel_std: float = 1.0, seed: int = 0,
               velocity: Optional[np.ndarray] = None, camera_rate: float = 15.0, laser_rate: float = 25.0,
-              distances=(0.37, 0.3, 0.3, 0.32, 0.36, 0.3), azimuths=(0, 25, -10, -25, 10, 0)
-              ) -> List[SweepSample]:
+              distances=SWEEP_1["distances"], azimuths=SWEEP_1["azimuths"],
+              elevations=SWEEP_1["elevations"]) -> List[SweepSample]:
+    """Sweep the camera through the waypoints (:class:`CameraScript`) and collect what range fusion
+    receives, with the ground truth."""
     sc = load_scenario(scenario)
     if velocity is not None:
         sc.target_linear_velocity = np.asarray(velocity, dtype=float)
@@ -80,12 +154,7 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 14.0, pixel_std: float
     try:
         cam = world.camera
         k = Intrinsics(cam.k[0, 0], cam.k[1, 1], cam.k[0, 2], cam.k[1, 2], cam.width, cam.height)
-        seg = duration / len(distances)
-        drift = sc.target_linear_velocity
-        waypoints = []  # aimed at where the (drifting) target will be in the middle of each segment
-        for i, (d, az) in enumerate(zip(distances, azimuths)):
-            aim = sc.target_position + drift * (i + 0.5) * seg
-            waypoints += camera_waypoints(aim, [d], [az], waypoints[-1] if waypoints else IK_SEED)
+        script = CameraScript(distances, azimuths, elevations, duration)
         poses = SensorPoses()
         period = float(sc.world["physics"]["control_period_s"])
         steps = int(round(duration / period))
@@ -105,18 +174,17 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 14.0, pixel_std: float
             if t + 1e-9 >= next_laser:
                 next_laser += 1.0 / laser_rate
                 reading = world.laser_range()
+            truth = world.target_pose()[0]
             if det is not None or reading is not None:
                 obs = Observation(t, k, sensor["camera_optical"],
                                   None if det is None else Detection(t, *det),
                                   sensor["laser"], reading)
-                truth = world.target_pose()[0]
                 cam_p = sensor["camera_optical"][0]
                 face = _face_distance(world, sensor["laser"]) if reading is not None and math.isfinite(reading) else None
                 on_target = face is not None and abs(face - reading) < 0.02
                 samples.append(SweepSample(t, obs, truth, float(np.linalg.norm(truth - cam_p)), on_target))
-            # scripted motion: blend towards the current waypoint (the servo plant limits the speed)
-            w = min(int(t / seg), len(waypoints) - 1)
-            world.set_pulses(angles_to_pulses(world.servo, waypoints[w]))
+            q = script.joints(t, truth, st.base_position, st.base_quaternion)
+            world.set_pulses(angles_to_pulses(world.servo, q))
             world.advance(period)
         return samples
     finally:
