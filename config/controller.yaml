@@ -44,6 +44,14 @@ common:
     max_position_std_m: 0.05        # an estimate with a larger σ (sqrt of the largest eigenvalue) is ignored
     position_filter_s: 0.1          # first-order smoothing of the fix (world); range fusion already filters
     velocity_filter_s: 0.3          # first-order filter of the target's velocity (world)
+    # A stray estimate from an odd view (a box cut by the border mid-transit) can jump centimetres
+    # with a σ of millimetres: further than jump_gate_sigma combined σ (and jump_min_m) from the
+    # fix, it is held back until such estimates persist for jump_confirm_s.
+    jump_gate_sigma: 4.0
+    jump_min_m: 0.02
+    jump_confirm_s: 0.5
+    jump_growth_m_s: 0.01           # the fix's σ grows this fast between estimates (for at most max_extrapolation_s)
+    max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
   scan:                             # sweep two orthogonal, light wrist joints (j4, j5)
     joints: [j4, j5]
@@ -56,6 +64,10 @@ common:
     timeout_s: 40.0
     keep_out_m: 0.3                 # lost with the TCP closer than this to the last fix: back off first
     retreat_speed_m_s: 0.05
+    # A new track's first estimates can be centimetres off (exp3: 2.5 cm, σ 13 mm) and a plan on
+    # them is re-planned mid-transit: hold still, the target in view, until σ is below
+    # approach.plan_max_std_m, for at most this long.
+    settle_timeout_s: 1.5
 
   approach:
     # Candidate approach directions (unit, world; the tool comes in along it): face normals of an
@@ -66,11 +78,18 @@ common:
     # Face normals are in the cube's frame (the world axes unless the estimate carries an orientation).
     directions: [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     max_tilt_rad: 0.14              # a face normal may lean this far towards the line of sight (8°: the cube's cross-section grows to 0.0565 m half)
+    # No direction feasible within max_tilt_rad (exp4: the yawed cube, 62 cm out): the face normals
+    # lean further, one step at a time, while the cube's silhouette across the tool axis stays
+    # fit_margin_m inside the cage (inner half width 0.07 m, robot.yaml); the cage's roll then
+    # minimises that silhouette (procan_ros/rmrc.py cage_rotation).
+    extra_tilts_rad: [0.21, 0.28, 0.35]
+    fit_margin_m: 0.006
     standoff_m: 0.16                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
     speed_fraction: 0.95
     cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint
-    replan_shift_m: 0.02            # the target estimate moved this far (world): plan again
+    replan_shift_m: 0.02            # the target estimate moved this far (world): plan again ...
+    plan_max_std_m: 0.006           # ... if it is this certain (σ, largest axis; also needed for the first plan)
     replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often

@@ -7,11 +7,15 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
 * **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
   of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
   capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
-  option (straight joint line, wrist first, arm first, elbow first) is predicted free-floating
-  (the base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose;
-  paths that sweep the tool through the cube are rejected, the shortest with the least predicted
-  base rotation wins. The arm follows it in joint space (the 6-D GJM is near-singular at the
-  folded start poses); a target that moves is re-planned.
+  option (straight joint line, wrist / arm / elbow / j1 first) is predicted free-floating (the
+  base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose;
+  paths that bring the robot's collision geometry within ``approach.clearance_m`` of the cube
+  (:class:`procan_ros.cube_clearance.CubeClearance`), or whose capture pose is out of reach once
+  the base has recoiled on the last leg, are rejected; the shortest with the least predicted
+  base rotation wins. No direction feasible within ``approach.max_tilt_rad`` of a face normal:
+  the normals lean further (``approach.extra_tilts_rad``) while the cube still fits the cage.
+  The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
+  poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
   position error → v_d (world) → θ̇ = J*⁺ v_d (:func:`procan_ros.rmrc.resolve_rates`, tool axis
   held on the approach direction, roll left to the base-rotation minimiser). Anti-clip: the depth
@@ -50,6 +54,7 @@ import pinocchio as pin
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
 from procan_ros.controller_config import ControllerConfig
+from procan_ros.cube_clearance import CubeClearance
 from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
 
@@ -186,6 +191,7 @@ class CaptureController:
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joints
         self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
         self.payload_data = self.payload_model.createData()
+        self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -200,11 +206,14 @@ class CaptureController:
         self.target_velocity = np.zeros(3)
         self.fix_time: Optional[float] = None
         self.fix_stamp: Optional[float] = None
+        self.fix_var = 0.0                           # m², the fix's largest variance
+        self.jump_since: Optional[float] = None      # since when estimates disagree with the fix
         self.plan: Optional[Plan] = None
         self.plan_target: Optional[np.ndarray] = None
         self.d_ref = 0.0
         self.pid = _Pid()
         self.scan_index = 0
+        self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
         self.attempts = 0
@@ -241,6 +250,10 @@ class CaptureController:
         if self.fix_stamp is not None and stamp <= self.fix_stamp:
             return None  # same (or older) fix: nothing new, still usable
         p_world = np.asarray(inp.base_position, float) + rot @ np.asarray(inp.estimate.position, float)
+        var = max(float(np.linalg.eigvalsh(np.asarray(inp.estimate.covariance, float)).max()), 0.0)
+        jump = None if inp.captured else self._jump(p_world, var, stamp, inp.time)   # held: it moves with the TCP
+        if jump is not None:
+            return jump
         ori = inp.estimate.orientation
         if ori is not None:
             o = np.asarray(ori, dtype=float).reshape(-1)
@@ -255,15 +268,45 @@ class CaptureController:
             alpha = min(1.0, dt / est.velocity_filter_s)
             self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
         self.target_world = p_world
+        self.fix_var = var
         self.fix_stamp = stamp
         self.fix_time = inp.time
         return None
+
+    def _jump(self, p_world, var: float, stamp: float, now: float) -> Optional[str]:
+        """A new estimate further from the fix than ``estimate.jump_gate_sigma`` combined σ (and
+        ``jump_min_m``) is held back until such estimates persist for ``jump_confirm_s`` (the
+        target really moved, or the track re-started elsewhere): a single stray estimate from an
+        odd view does not re-plan the approach or drag the servo (exp2_1: one estimate 6.5 cm off,
+        σ 5 mm, on re-sighting the cube after a 3.4 s transit, among 2 mm ones)."""
+        est = self.cfg.estimate
+        if self.target_world is None or self.fix_stamp is None:
+            return None
+        # as _target_now: extrapolated, and its uncertainty grown, for at most max_extrapolation_s
+        dt = min(max(stamp - self.fix_stamp, 0.0), est.max_extrapolation_s)
+        predicted = self.target_world + self.target_velocity * dt
+        gap = float(np.linalg.norm(p_world - predicted))
+        sigma = math.sqrt(self.fix_var + var + (est.jump_growth_m_s * dt) ** 2)
+        if gap <= max(est.jump_gate_sigma * sigma, est.jump_min_m):
+            self.jump_since = None
+            return None
+        if self.jump_since is None:
+            self.jump_since = now
+        if now - self.jump_since >= est.jump_confirm_s:
+            self.jump_since = None
+            self.events.append((now, self.phase.value, f"target estimate moved {gap * 100:.1f} cm: taken"))
+            return None
+        return f"estimate jumped {gap * 100:.1f} cm from the fix (σ {sigma * 1000:.0f} mm): held back"
 
     def _fix_age(self, now: float) -> float:
         return float("inf") if self.fix_stamp is None else now - self.fix_stamp
 
     def _target_now(self, now: float) -> np.ndarray:
-        return self.target_world + self.target_velocity * max(0.0, self._fix_age(now))
+        """The fix extrapolated to ``now`` with the filtered velocity, for at most
+        ``estimate.max_extrapolation_s`` (a velocity filtered from noisy fixes must not walk a
+        still target away during a long blind transit)."""
+        age = min(max(0.0, self._fix_age(now)), self.cfg.estimate.max_extrapolation_s)
+        return self.target_world + self.target_velocity * age
 
     def _limit_output(self, rates: np.ndarray, now: float, captured: bool) -> np.ndarray:
         dt = self.cfg.control_period_s
@@ -305,10 +348,10 @@ class CaptureController:
     def _shoulder(self, q: np.ndarray) -> np.ndarray:
         return dyn.frame_pose(self.model, self.data, q, "link2").translation.copy()
 
-    def _direction(self, spec, target_world, q) -> Tuple[np.ndarray, str]:
+    def _direction(self, spec, target_world, q, max_tilt: float) -> Tuple[np.ndarray, str]:
         """Approach direction (unit, world) for a config entry: "radial" is the line of sight
-        from the shoulder; a face normal is tilted towards that line by up to
-        ``approach.max_tilt_rad`` (the cage still fits over the cube, and the arm moves less)."""
+        from the shoulder; a face normal is tilted towards that line by up to ``max_tilt`` rad
+        (the arm moves less; the plan checks that the cube still fits the cage)."""
         radial = target_world - self._shoulder(q)
         radial /= np.linalg.norm(radial)
         if isinstance(spec, str):
@@ -316,7 +359,7 @@ class CaptureController:
         n = self.target_axes @ np.asarray(spec, dtype=float)   # a face normal of the cube
         label = "[" + ", ".join(f"{v:g}" for v in spec) + "]"
         angle = float(np.arccos(np.clip(np.dot(n, radial), -1.0, 1.0)))
-        tilt = min(self.cfg.approach.max_tilt_rad, angle)
+        tilt = min(max_tilt, angle)
         if tilt < 1e-6 or angle > np.pi / 2:
             return n, label
         axis = np.cross(n, radial)
@@ -334,27 +377,12 @@ class CaptureController:
                              joint_limit=self.robot.joint_limit, target_rotation=rotation,
                              base_position=bp, base_quaternion=bq)
 
-    # points of the tool (tcp frame, m) that must stay clear of the cube on the way: TCP, the
-    # cage's mouth (centre, corners, edge midpoints), its middle and rear corners; plus the wrist
-    # frame origins (link4..link6)
-    _CAGE_POINTS = np.array(
-        [[0.0, 0.0, 0.0], [0.064, 0.0, 0.0]]
-        + [[x, y, z] for x in (0.064, -0.007, -0.078) for y in (-0.078, 0.078) for z in (-0.078, 0.078)]
-        + [[0.064, y, z] for y, z in ((0.0, 0.078), (0.0, -0.078), (0.078, 0.0), (-0.078, 0.0))])
-
     def clearance(self, q, target_world) -> float:
-        """Least distance (m) from the target cube (centre ``target_world``, faces along the
-        world axes, half edge from robot.yaml) to the cage points and the wrist origins at
-        configuration ``q`` (13,); negative inside the cube."""
-        pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        tcp = self.data.oMf[dyn.frame_id(self.model, "tcp")]
-        pts = (tcp.rotation @ self._CAGE_POINTS.T).T + tcp.translation
-        others = [self.data.oMf[dyn.frame_id(self.model, f)].translation for f in ("link4", "link5", "link6")]
-        rel = np.abs((np.vstack([pts] + others) - target_world) @ self.target_axes) - self.robot.cubesat_edge / 2
-        outside = np.linalg.norm(np.maximum(rel, 0.0), axis=1)
-        inside = np.minimum(rel.max(axis=1), 0.0)
-        return float(np.min(outside + inside))
+        """Least distance (m) from the robot's collision geometry (links, camera housing, cage
+        panels: :class:`procan_ros.cube_clearance.CubeClearance`) to the target cube (centre
+        ``target_world``, faces along :attr:`target_axes`) at configuration ``q`` (13,);
+        negative when they overlap."""
+        return self.cube_clearance(q, target_world, self.target_axes)
 
     def simulate_path(self, q0, waypoints, speed_limit, target_world=None, dt: Optional[float] = None,
                       payload: bool = False, speed_fraction: Optional[float] = None):
@@ -391,13 +419,16 @@ class CaptureController:
 
     @staticmethod
     def _path_options(start, goal) -> List[Tuple[str, List[np.ndarray]]]:
-        """Joint-space paths start → goal: straight, wrist first, arm first, elbow first."""
+        """Joint-space paths start → goal: straight, wrist first, arm first, elbow first, j1 first."""
         wrist_first = np.concatenate([start[:3], goal[3:]])
         arm_first = np.concatenate([goal[:3], start[3:]])
         elbow_first = start.copy()
         elbow_first[2] = goal[2]
+        turn_first = start.copy()
+        turn_first[0] = goal[0]
         return [("line", [goal]), ("wrist first", [wrist_first, goal]),
-                ("arm first", [arm_first, goal]), ("elbow first", [elbow_first, goal])]
+                ("arm first", [arm_first, goal]), ("elbow first", [elbow_first, goal]),
+                ("turn first", [turn_first, goal])]
 
     def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
         """Choose the approach direction and path (see module doc). For each direction and IK seed:
@@ -426,47 +457,71 @@ class CaptureController:
         lim = self.robot.joint_limit - self.cfg.ik.limit_margin_rad
         seeds += list(rng.uniform(-lim, lim, size=(ap.random_seeds, N_JOINTS)))
         weights = np.array([3.0, 3.0, 2.0, 1.0, 0.3, 0.3])  # heavy proximal joints move the base most
-        candidates = []
         rejected: Dict[str, int] = {}
         self.plan_rejections = rejected
 
         def reject(why):
             rejected[why] = rejected.get(why, 0) + 1
-        for spec in ap.directions:
-            a_w, label = self._direction(spec, target_world, q0)
-            pre_w = target_world - ap.standoff_m * a_w
-            found: List[np.ndarray] = []
-            mine = []
-            for seed in seeds:
-                pre, e_pre, ang_pre = self._ik(seed, pre_w, a_w, base=(base_p, base_q))
-                if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
-                    reject("pre-capture IK")
-                    continue
-                # square the cage to the cube's faces, with the least roll from this solution
-                tool_y = dyn.frame_pose(self.model, self.data, dyn.configuration(base_p, base_q, pre),
-                                        "tcp").rotation[:, 1]
-                r_w = rmrc.face_aligned_rotation(a_w, tool_y, self.target_axes)
-                pre, e_pre, ang_pre = self._ik(pre, pre_w, None, rotation=r_w, base=(base_p, base_q))
-                if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
-                    reject("pre-capture IK (square to the faces)")
-                    continue
-                if any(np.max(np.abs(pre - f)) < 0.05 for f in found):
-                    continue
-                found.append(pre)
-                cap, e_cap, ang_cap = self._ik(pre, target_world, None, rotation=r_w, base=(base_p, base_q))
-                if e_cap > ap.max_plan_error_m or ang_cap > 0.02:
-                    reject("capture IK")
-                    continue
-                jac = rmrc.task_rows(dyn.generalized_jacobian(
-                    self.model, self.data, dyn.configuration(base_p, base_q, cap)), a_w, "full")
-                if rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) > \
-                        self.cfg.rmrc.condition_stop - ap.min_condition_margin:
-                    reject("capture pose ill-conditioned")
-                    continue
-                mine.append((a_w, r_w, label, pre, cap, pre_w))
-            # the solutions nearest to the current joints go on to the path prediction
-            mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
-            candidates += mine[:ap.candidates_per_direction]
+        fit_half = self.robot.tool_cage["inner_width_m"] / 2 - ap.fit_margin_m
+        best: Optional[Plan] = None
+        # a larger tilt only when no direction was feasible with a smaller one
+        for tilt in (ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad):
+            candidates = []
+            for spec in ap.directions:
+                a_w, label = self._direction(spec, target_world, q0, tilt)
+                mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
+                                             fit_half, reject)
+                # the solutions nearest to the current joints go on to the path prediction
+                mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
+                candidates += mine[:ap.candidates_per_direction]
+            best = self._best_path(candidates, q0, joints, target_world, limit, reject)
+            if best is not None:
+                break
+        return best
+
+    def _pose_candidates(self, a_w, label, target_world, seeds, base_p, base_q, fit_half, reject):
+        """Pre-capture and capture poses (fixed-base IK from each seed, base at (base_p, base_q))
+        for the approach direction ``a_w``: (a_w, cage rotation, label, pre joints, capture
+        joints, pre-capture TCP position) per distinct feasible solution."""
+        ap = self.cfg.approach
+        pre_w = target_world - ap.standoff_m * a_w
+        found: List[np.ndarray] = []
+        mine = []
+        for seed in seeds:
+            pre, e_pre, ang_pre = self._ik(seed, pre_w, a_w, base=(base_p, base_q))
+            if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
+                reject("pre-capture IK")
+                continue
+            # square the cage to the cube's faces, with the least roll from this solution
+            tool_y = dyn.frame_pose(self.model, self.data, dyn.configuration(base_p, base_q, pre),
+                                    "tcp").rotation[:, 1]
+            r_w, half = rmrc.cage_rotation(a_w, tool_y, self.target_axes, self.robot.cubesat_edge / 2)
+            if half > fit_half:
+                reject("the cube does not fit the cage along this direction")
+                continue
+            pre, e_pre, ang_pre = self._ik(pre, pre_w, None, rotation=r_w, base=(base_p, base_q))
+            if e_pre > ap.max_plan_error_m or ang_pre > 0.02:
+                reject("pre-capture IK (square to the faces)")
+                continue
+            if any(np.max(np.abs(pre - f)) < 0.05 for f in found):
+                continue
+            found.append(pre)
+            cap, e_cap, ang_cap = self._ik(pre, target_world, None, rotation=r_w, base=(base_p, base_q))
+            if e_cap > ap.max_plan_error_m or ang_cap > 0.02:
+                reject("capture IK")
+                continue
+            jac = rmrc.task_rows(dyn.generalized_jacobian(
+                self.model, self.data, dyn.configuration(base_p, base_q, cap)), a_w, "full")
+            if rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) > \
+                    self.cfg.rmrc.condition_stop - ap.min_condition_margin:
+                reject("capture pose ill-conditioned")
+                continue
+            mine.append((a_w, r_w, label, pre, cap, pre_w))
+        return mine
+
+    def _best_path(self, candidates, q0, joints, target_world, limit, reject) -> Optional[Plan]:
+        """The best-scoring joint path to one of ``candidates`` (see :meth:`make_plan`)."""
+        ap = self.cfg.approach
         best: Optional[Plan] = None
         for a_w, r_w, label, pre, cap, pre_w in candidates:
             for name, _ in self._path_options(joints, pre):
@@ -485,12 +540,33 @@ class CaptureController:
                 if clear < ap.clearance_m:
                     reject("path clips the cube")
                     continue
+                if not self._capture_reachable_after(qf, cap, target_world, r_w, a_w, limit):
+                    reject("capture pose out of reach once the base has recoiled")
+                    continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
                     best = Plan(a_w, r_w, f"{label} ({name})", goal, cap, rot_max, score,
                                 clearance=clear, duration=duration,
                                 via=[np.asarray(w) for w in path[:-1]])
         return best
+
+    def _capture_reachable_after(self, q_pre, cap, target_world, r_w, a_w, limit) -> bool:
+        """Whether the capture pose is still reachable, and well-conditioned, from the predicted
+        pre-capture state ``q_pre`` (13,) once the base has recoiled further on the last leg
+        (predicted as the joint line to ``cap``, the capture pose re-solved for where the base
+        ends up)."""
+        ap = self.cfg.approach
+        goal = cap
+        for _ in range(ap.predict_iterations):
+            qf, _, _, _ = self.simulate_path(q_pre, [goal], limit)
+            goal, err, ang = self._ik(goal, target_world, None, rotation=r_w, base=(qf[:3], qf[3:7]),
+                                      iterations=30)
+            if err > ap.max_plan_error_m or ang > 0.02:
+                return False
+        jac = rmrc.task_rows(dyn.generalized_jacobian(
+            self.model, self.data, dyn.configuration(qf[:3], qf[3:7], goal)), a_w, "full")
+        return rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) <= \
+            self.cfg.rmrc.condition_stop - ap.min_condition_margin
 
     def predicted_rotation(self, start, goal) -> float:
         """Predicted max base rotation (rad) along the straight joint line start → goal from rest
@@ -528,6 +604,15 @@ class CaptureController:
         now = inp.time
         sc = self.cfg.scan
         if problem is None and self._fix_age(now) <= self.cfg.estimate.stale_after_s:
+            std = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(inp.estimate.covariance, float)).max()), 0.0)) \
+                if inp.estimate is not None else 0.0
+            if self.settle_since is None:
+                self.settle_since = now
+            if std > self.cfg.approach.plan_max_std_m and now - self.settle_since < sc.settle_timeout_s:
+                # a fresh track is still converging (the first estimate can be centimetres off):
+                # hold still with the target in view rather than plan on it
+                self.reason = f"target found, estimate settling (σ {std * 1000:.0f} mm): holding"
+                return np.zeros(N_JOINTS), {}
             target = self._target_now(now)
             reason, margin = self.target_check(target, inp)
             if reason is not None:
@@ -544,6 +629,7 @@ class CaptureController:
             self._enter(Phase.APPROACH, now, f"target found; approach along {plan.label}, predicted base "
                                              f"rotation {plan.predicted_rotation:.3f} rad{note}")
             return self._approach(inp, q, qd, rot, None)
+        self.settle_since = None
         if now - self.phase_since > sc.timeout_s:
             self._enter(Phase.ABORT, now, f"scan timeout: no target found in {sc.timeout_s:g} s")
             return np.zeros(N_JOINTS), {}
@@ -579,7 +665,7 @@ class CaptureController:
         now = inp.time
         lost_after = self.cfg.estimate.lost_after_s
         if self.phase == Phase.APPROACH:
-            lost_after += self.cfg.approach.blind_s + self.plan.duration
+            lost_after += self._approach_blind_s(now)
         if self._fix_age(now) > lost_after:
             self.tool_close = False
             self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
@@ -589,12 +675,19 @@ class CaptureController:
         return np.zeros(N_JOINTS), {}
 
     # APPROACH -----------------------------------------------------------
+    def _approach_blind_s(self, now: float) -> float:
+        """How long (s) the world-frame fix of a still target stays usable while the camera looks
+        away during the transit: ``approach.blind_s`` beyond the plan's predicted duration, or
+        beyond the time spent so far when the transit takes longer than predicted (the
+        pre-capture pose looks at the target again; the approach timeout still applies)."""
+        return self.cfg.approach.blind_s + max(self.plan.duration, now - self.phase_since)
+
     def _approach(self, inp, q, qd, rot, problem):
         now = inp.time
         ap = self.cfg.approach
         # the fix is kept in world: a still target stays where it was while the camera looks
         # away during the transit (up to approach.blind_s)
-        if self._fix_age(now) > self.cfg.estimate.stale_after_s + ap.blind_s + self.plan.duration:
+        if self._fix_age(now) > self.cfg.estimate.stale_after_s + self._approach_blind_s(now):
             return self._hold_or_scan(inp, problem)
         if now - self.phase_since > ap.timeout_s:
             self._enter(Phase.ABORT, now, f"approach timeout ({ap.timeout_s:g} s)")
@@ -605,8 +698,10 @@ class CaptureController:
             self._enter(Phase.ABORT, now, reason)
             return np.zeros(N_JOINTS), {}
         shift = np.linalg.norm(target - self.plan_target) if self.plan_target is not None else 0.0
-        if shift > ap.replan_shift_m:
-            plan = self.make_plan(target, inp)       # the target moved (or its estimate converged): plan again
+        if shift > ap.replan_shift_m and math.sqrt(self.fix_var) <= ap.plan_max_std_m:
+            # the target moved (or its estimate converged; an uncertain estimate from an odd view
+            # does not re-plan: the pre-capture pose looks at the target again): plan again
+            plan = self.make_plan(target, inp)
             if plan is None and shift > ap.replan_abort_shift_m:
                 self._enter(Phase.ABORT, now, f"no feasible approach after the target moved {shift * 100:.1f} cm")
                 return np.zeros(N_JOINTS), {}
@@ -614,6 +709,8 @@ class CaptureController:
                 self.events.append((now, self.phase.value, f"re-plan for a {shift * 100:.1f} cm shift failed: keeping the plan"))
             else:
                 self.plan = plan
+                self.events.append((now, self.phase.value, f"re-planned for a {shift * 100:.1f} cm shift: "
+                                                           f"approach along {plan.label}"))
             self.plan_target = target.copy()
         a = self.plan.direction
         pre_w = target - ap.standoff_m * a

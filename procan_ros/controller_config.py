@@ -64,6 +64,11 @@ class EstimateSettings:
     max_position_std_m: float
     position_filter_s: float
     velocity_filter_s: float
+    jump_gate_sigma: float        # an estimate this many combined σ from the fix ...
+    jump_min_m: float             # ... and at least this far ...
+    jump_confirm_s: float         # ... is taken only once such estimates persist this long
+    jump_growth_m_s: float        # the fix's σ grows at this rate (m/s) between estimates
+    max_extrapolation_s: float    # the fix is extrapolated with its velocity for at most this long
 
 
 @dataclass(frozen=True)
@@ -76,12 +81,15 @@ class ScanSettings:
     timeout_s: float
     keep_out_m: float
     retreat_speed_m_s: float
+    settle_timeout_s: float       # hold still this long at most for a new track to settle (approach.plan_max_std_m)
 
 
 @dataclass(frozen=True)
 class ApproachSettings:
     directions: Tuple[object, ...]        # "radial" or unit 3-vectors in world
     max_tilt_rad: float
+    extra_tilts_rad: Tuple[float, ...]    # larger tilts tried, in order, when none is feasible at max_tilt_rad
+    fit_margin_m: float                   # the cube's silhouette keeps this far inside the cage
     standoff_m: float
     gain: float
     speed_fraction: float
@@ -96,6 +104,7 @@ class ApproachSettings:
     blind_s: float
     cruise_fraction: float
     replan_shift_m: float
+    plan_max_std_m: float                 # plan and re-plan only on an estimate this certain (σ, largest axis)
     replan_abort_shift_m: float
     predict_step_s: float
     predict_iterations: int
@@ -303,13 +312,19 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     seeds = a.get("ik_seeds")
     if not isinstance(seeds, list):
         raise ConfigError("approach.ik_seeds must be a list of joint vectors")
+    tilts = a.get("extra_tilts_rad")
+    if not isinstance(tilts, list):
+        raise ConfigError(f"approach.extra_tilts_rad must be a list of angles (rad), got {tilts!r}")
+    tilts = _vec("approach.extra_tilts_rad", tilts, len(tilts), positive=True)
+    if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
+        raise ConfigError(f"approach.extra_tilts_rad must rise above approach.max_tilt_rad, got {list(tilts)}")
     approach = _build(ApproachSettings, a, "approach.",
-                      {"directions": parsed_dirs,
+                      {"directions": parsed_dirs, "extra_tilts_rad": tilts,
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
-                      blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
+                      blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True})

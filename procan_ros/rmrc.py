@@ -140,6 +140,35 @@ def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
     return np.column_stack([x, best, np.cross(x, best)])
 
 
+def cage_rotation(direction, tool_y, face_axes, half_edge: float, roll_step_rad: float = np.radians(2.0),
+                  prefer_within_m: float = 0.001) -> Tuple[np.ndarray, float]:
+    """Tool rotation (world, columns x y z) with x along ``direction`` and the roll about it that
+    best fits a cube (faces along the columns of ``face_axes``, half edge ``half_edge`` m) into a
+    square cage: the cube's silhouette across the tool axis has half extent
+    ``half_edge · Σ_i |y·e_i|`` along the cage's y (and z); the roll minimises the larger of the
+    two. The face-aligned roll of :func:`face_aligned_rotation` (the least roll from ``tool_y``) is
+    kept when it is within ``prefer_within_m`` of the best. Returns (rotation, half extent m)."""
+    axes = np.asarray(face_axes, dtype=float)
+
+    def half_extent(rot):
+        return float(half_edge * np.max(np.abs(rot[:, 1:].T @ axes).sum(axis=1)))
+    aligned = face_aligned_rotation(direction, tool_y, axes)
+    x, y0 = aligned[:, 0], aligned[:, 1]
+    best, best_h = aligned, half_extent(aligned)
+    for roll in np.arange(roll_step_rad, np.pi / 2, roll_step_rad):
+        y = np.cos(roll) * y0 + np.sin(roll) * np.cross(x, y0)
+        rot = np.column_stack([x, y, np.cross(x, y)])
+        h = half_extent(rot)
+        if h < best_h - 1e-9:
+            best, best_h = rot, h
+    if half_extent(aligned) <= best_h + prefer_within_m:
+        return aligned, half_extent(aligned)
+    # of the roll's four symmetric choices, the one nearest tool_y
+    choices = [best @ pin.exp3(np.array([k * np.pi / 2, 0.0, 0.0])) for k in range(4)]
+    best = max(choices, key=lambda r: float(np.dot(r[:, 1], tool_y)))
+    return best, best_h
+
+
 def rotation_rate(rotation, desired, gain: float, max_rate: float) -> np.ndarray:
     """Angular velocity (rad/s, world) turning ``rotation`` onto ``desired`` (both world, 3×3):
     gain · log(R_d Rᵀ), at most ``max_rate``."""

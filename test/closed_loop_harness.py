@@ -155,6 +155,7 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
                               "joints": state.joint_position.round(3).tolist(),
                               "tcp_target_m": float(np.linalg.norm(state.tcp_position - state.target_position)),
                               "base_euler_rad": Rotation.from_quat(state.base_quaternion).as_euler("xyz").round(3).tolist(),
+                              "collisions": world.collision_events,
                               "qd_ratio": float(np.max(np.abs(state.joint_velocity) / (
                                   robot.velocity_limit_payload if state.captured else robot.velocity_limit))),
                               **{kk: vv for kk, vv in out.info.items() if isinstance(vv, (int, float, str))}})

@@ -7,6 +7,8 @@ test_closed_loop.py.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -155,6 +157,108 @@ def test_stale_and_nan_estimates_hold_then_scan_never_jump(controller):
     # while holding, the command decays to zero
     idx = [i for i, (p, r) in enumerate(seen) if r.startswith("holding")]
     assert idx and max(abs(v) for v in controller.prev_rates) < 1.0
+
+
+def test_scan_holds_still_while_a_new_track_settles(controller):
+    """A first estimate with σ above approach.plan_max_std_m: hold still (the target stays in view)
+    and plan once it is certain — or after settle_timeout_s anyway."""
+    plant = KinematicPlant(fresh(controller), STOWED)
+    sc = CFG.scan
+    for _ in range(20):                                   # sweeping
+        plant.step(est=None)
+    wide = np.eye(3) * (2 * CFG.approach.plan_max_std_m) ** 2
+
+    def rough():
+        e = plant.estimate()
+        return TargetEstimate(e.position, wide, e.stamp, True)
+    outs = [plant.step(est=rough()) for _ in range(10)]
+    assert all(o.phase == "SCAN" and "settling" in o.reason for o in outs)
+    assert np.abs(outs[-1].rates).max() < np.abs(outs[0].rates).max()     # braking, no jump
+    out = plant.step()                                    # σ 1 mm: plan now
+    assert out.phase == "APPROACH", out.reason
+    # never certain: plan after the timeout
+    plant = KinematicPlant(fresh(controller), STOWED)
+    t0 = plant.t
+    out = plant.step(est=rough())
+    while out.phase == "SCAN":
+        out = plant.step(est=rough())
+    assert out.phase == "APPROACH"
+    assert plant.t - t0 == pytest.approx(sc.settle_timeout_s, abs=2 * DT)
+
+
+def test_a_stray_estimate_is_held_back_until_it_persists(controller):
+    plant, out = _into_servo(controller)
+    fix = controller.target_world.copy()
+    stray = plant.estimate()
+    shifted = TargetEstimate(stray.position + np.array([0.0, 0.05, 0.0]), np.eye(3) * 0.005 ** 2,
+                             stray.stamp, True)
+    out = plant.step(est=shifted)
+    assert "jumped 5.0 cm" in out.info["estimate_problem"]
+    np.testing.assert_allclose(controller.target_world, fix, atol=1e-3)   # the fix stays
+    out = plant.step()                                    # back to consistent estimates
+    assert out.info["estimate_problem"] is None and controller.jump_since is None
+    # a real move: the shifted estimates persist, and are taken after jump_confirm_s
+    t0 = plant.t
+    while True:
+        e = plant.estimate()
+        out = plant.step(est=TargetEstimate(e.position + np.array([0.0, 0.08, 0.0]), np.eye(3) * 1e-6,
+                                            e.stamp, True))
+        if out.info["estimate_problem"] is None:
+            break
+        assert plant.t - t0 < CFG.estimate.jump_confirm_s + 2 * DT
+    assert plant.t - t0 >= CFG.estimate.jump_confirm_s - DT
+    assert any("moved 8.0 cm: taken" in r for _, _, r in controller.events)
+
+
+def test_a_long_transit_keeps_the_world_fix_of_a_still_target():
+    """The camera looks away during the approach; a transit longer than predicted must not drop
+    the fix (exp3: the track was lost and the scan restarted half-way)."""
+    cfg = replace(CFG, approach=replace(CFG.approach, blind_s=0.3))
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
+    plant = KinematicPlant(c, STOWED)
+    out = plant.step()
+    while out.phase == "SCAN":
+        out = plant.step()
+    assert out.phase == "APPROACH"
+    c.plan.duration = 0.5                          # the transit takes longer than predicted
+    blind_until = plant.t + cfg.estimate.stale_after_s + cfg.approach.blind_s + c.plan.duration
+    while out.phase == "APPROACH":
+        out = plant.step(est=None)                 # nothing seen during the transit
+        assert out.phase != "APPROACH" or not out.reason.startswith("holding"), out.reason
+    # the transit ran to the pre-capture pose (later than blind_s after the last fix), where
+    # SERVO takes over; only there does a target still unseen send it back to SCAN
+    assert plant.t > blind_until
+    assert [p for _, p, _ in c.events][:2] == ["APPROACH", "SERVO"], c.events
+
+
+def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
+    """exp4's cube (yawed 45°, 62 cm out) has no pre-capture pose within max_tilt_rad of a face
+    normal; the planner leans further (extra_tilts_rad) with the cube still fitting the cage."""
+    c = fresh(controller)
+    inp = ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]))
+    plan = c.make_plan(TARGET, inp)                     # exp2_1: feasible at the first tilt
+    assert rmrc.axis_angle_error(plan.direction, [0, 0, 1]) <= CFG.approach.max_tilt_rad + 1e-6
+    c.target_axes = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
+    target = np.array([0.367, -0.248, 0.423])
+    c.make_plan(target, inp)
+    assert c.plan_rejections.get("the cube does not fit the cage along this direction", 0) > 0
+    candidates = []
+    original = c._best_path
+
+    def spy(cands, *args):
+        candidates.extend(cands)
+        return original(cands, *args)
+    c._best_path = spy
+    try:
+        c.make_plan(target, inp)
+    finally:
+        del c._best_path
+    tilts = [min(rmrc.axis_angle_error(a, c.target_axes @ n) for n in np.asarray(CFG.approach.directions, float))
+             for a, *_ in candidates]
+    assert candidates and max(tilts) > CFG.approach.max_tilt_rad + 1e-6
+    half = 0.07 - CFG.approach.fit_margin_m
+    for a, r, *_ in candidates:
+        assert ROBOT.cubesat_edge / 2 * np.max(np.abs(r[:, 1:].T @ c.target_axes).sum(axis=1)) <= half + 1e-9
 
 
 def test_untracked_and_too_uncertain_estimates_are_ignored():

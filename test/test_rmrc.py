@@ -177,6 +177,31 @@ def test_ik_reaches_a_pose_and_face_aligned_rotation_is_square():
     assert np.all(np.abs(joints) <= ROBOT.joint_limit - CFG.ik.limit_margin_rad + 1e-12)
 
 
+def test_cage_rotation_fits_the_cube_into_the_square_cage():
+    half = ROBOT.cubesat_edge / 2
+    # face-on: the face-aligned roll is the best fit, half extent = half the edge
+    r, h = rmrc.cage_rotation([0.0, 0.0, 1.0], np.array([0.1, 1.0, 0.0]), np.eye(3), half)
+    np.testing.assert_allclose(r, rmrc.face_aligned_rotation([0.0, 0.0, 1.0], np.array([0.1, 1.0, 0.0])))
+    assert h == pytest.approx(half)
+    # a cube yawed 45° met along the world z axis: the face-aligned choice keeps the cage square to
+    # the faces, no roll can do better
+    yaw = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
+    _, h = rmrc.cage_rotation([0.0, 0.0, 1.0], np.array([0.0, 1.0, 0.0]), yaw, half)
+    assert h == pytest.approx(half)
+    # tilted 20° along a face diagonal: no roll fits the cube tighter (brute force over 0.5°)
+    tilt = pin.exp3(np.array([1.0, -1.0, 0.0]) / np.sqrt(2) * np.radians(20.0)) @ np.array([0.0, 0.0, 1.0])
+    aligned = rmrc.face_aligned_rotation(tilt, np.array([0.0, 1.0, 0.0]))
+    h_aligned = half * np.max(np.abs(aligned[:, 1:].T).sum(axis=1))
+    r, h = rmrc.cage_rotation(tilt, np.array([0.0, 1.0, 0.0]), np.eye(3), half)
+    np.testing.assert_allclose(r[:, 0], tilt, atol=1e-12)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert h <= h_aligned + 1e-12 and h == pytest.approx(half * np.max(np.abs(r[:, 1:].T).sum(axis=1)))
+    rolls = [aligned @ pin.exp3(np.array([a, 0.0, 0.0])) for a in np.radians(np.arange(0.0, 90.0, 0.5))]
+    best = min(half * np.max(np.abs(x[:, 1:].T).sum(axis=1)) for x in rolls)
+    assert best - 1e-4 <= h < best + 0.001 + 1e-4     # the face-aligned roll is kept within 1 mm
+    assert h < 0.07 - CFG.approach.fit_margin_m          # it fits the 0.14 m cage
+
+
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError):
         _resolve(linear=(np.nan, 0, 0))
@@ -204,6 +229,8 @@ def test_presets_load_with_the_study_gains():
     (("common", "scan", "joints"), ["j4", "j9"], "scan.joints"),
     (("common", "approach", "directions"), [[0, 0, 0]], r"approach.directions\[0\]"),
     (("common", "rmrc", "condition_stop"), 10.0, "condition_stop"),
+    (("common", "approach", "extra_tilts_rad"), [0.1], "extra_tilts_rad"),
+    (("common", "approach", "extra_tilts_rad"), "0.3", "extra_tilts_rad"),
     (("common", "rmrc", "dampnig_max"), 0.1, "dampnig_max"),
     (("presets", "study", "servo", "latteral"), {}, "latteral"),
 ])

@@ -71,6 +71,7 @@ class ControllerNode(Node):
         self.tool_close: Optional[bool] = None
         self.counts = {"estimates": 0, "estimates_rejected": 0, "joint_states_rejected": 0, "cycles": 0}
         self.last_out = None
+        self.events_logged = 0
         self.step_ms = []
         self._last_warn = {}
         self.pub_cmd = self.create_publisher(Float64MultiArray, "/controller/commands", RELIABLE)
@@ -165,6 +166,14 @@ class ControllerNode(Node):
             self.tool_close = out.tool_close
             self.pub_tool.publish(Bool(data=bool(out.tool_close)))
         self._set_phase(out.phase, out.reason, t)
+        # events inside a phase (re-plans and the like); phase changes are logged by _set_phase
+        events = self.core.events
+        for i in range(self.events_logged, len(events)):
+            when, phase, text = events[i]
+            before = events[i - 1][1] if i > 0 else "SCAN"
+            if phase == before:
+                self.get_logger().info(f"t={when:.2f} s {phase}: {text}")
+        self.events_logged = len(events)
 
     def _set_phase(self, phase: str, reason: str, t: float = 0.0) -> None:
         if phase != self.phase:
