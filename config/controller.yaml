@@ -51,6 +51,10 @@ common:
     jump_min_m: 0.02
     jump_confirm_s: 0.5
     jump_growth_m_s: 0.01           # the fix's σ grows this fast between estimates (for at most max_extrapolation_s)
+    # The cube's attitude from range fusion sets the face normals of the plan when its σ is below
+    # this; otherwise the world axes. Under raised noise it came 8-9° off with σ 6-7°, and no
+    # approach fitted the tilted cube (exp2_1 aborted at the first plan).
+    orientation_max_std_rad: 0.05
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
   scan:                             # sweep two orthogonal, light wrist joints (j4, j5)

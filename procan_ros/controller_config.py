@@ -69,6 +69,7 @@ class EstimateSettings:
     jump_confirm_s: float         # ... is taken only once such estimates persist this long
     jump_growth_m_s: float        # the fix's σ grows at this rate (m/s) between estimates
     max_extrapolation_s: float    # the fix is extrapolated with its velocity for at most this long
+    orientation_max_std_rad: float  # the estimate's cube attitude is used (face normals) when its σ is below this
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,6 @@ from procan_ros.robot_config import JOINT_NAMES, ConfigError, load_robot_config
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ORIENTATION_TRUSTED_RAD = math.radians(10.0)  # use the estimated cube attitude when its std is below this
 
 
 class ControllerNode(Node):
@@ -109,7 +108,8 @@ class ControllerNode(Node):
             return
         quat = np.array([o.x, o.y, o.z, o.w])
         rot_std = np.sqrt(np.max(np.diag(cov[3:, 3:])))
-        orientation = quat if np.all(np.isfinite(quat)) and rot_std < ORIENTATION_TRUSTED_RAD else None
+        trusted = self.core.cfg.estimate.orientation_max_std_rad
+        orientation = quat if np.all(np.isfinite(quat)) and rot_std < trusted else None
         self.estimate = TargetEstimate(pos, cov[:3, :3], stamp, True, orientation)
         self.counts["estimates"] += 1
 
