@@ -510,10 +510,7 @@ class CaptureController:
             if e_cap > ap.max_plan_error_m or ang_cap > 0.02:
                 reject("capture IK")
                 continue
-            jac = rmrc.task_rows(dyn.generalized_jacobian(
-                self.model, self.data, dyn.configuration(base_p, base_q, cap)), a_w, "full")
-            if rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) > \
-                    self.cfg.rmrc.condition_stop - ap.min_condition_margin:
+            if not self._well_conditioned(base_p, base_q, cap, a_w):
                 reject("capture pose ill-conditioned")
                 continue
             mine.append((a_w, r_w, label, pre, cap, pre_w))
@@ -563,10 +560,15 @@ class CaptureController:
                                       iterations=30)
             if err > ap.max_plan_error_m or ang > 0.02:
                 return False
+        return self._well_conditioned(qf[:3], qf[3:7], goal, a_w)
+
+    def _well_conditioned(self, base_p, base_q, joints, a_w) -> bool:
+        """Whether the 6-D task Jacobian (GJM) at this capture configuration keeps
+        ``approach.min_condition_margin`` below the RMRC stop threshold."""
         jac = rmrc.task_rows(dyn.generalized_jacobian(
-            self.model, self.data, dyn.configuration(qf[:3], qf[3:7], goal)), a_w, "full")
+            self.model, self.data, dyn.configuration(base_p, base_q, joints)), a_w, "full")
         return rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) <= \
-            self.cfg.rmrc.condition_stop - ap.min_condition_margin
+            self.cfg.rmrc.condition_stop - self.cfg.approach.min_condition_margin
 
     def predicted_rotation(self, start, goal) -> float:
         """Predicted max base rotation (rad) along the straight joint line start → goal from rest
@@ -604,8 +606,7 @@ class CaptureController:
         now = inp.time
         sc = self.cfg.scan
         if problem is None and self._fix_age(now) <= self.cfg.estimate.stale_after_s:
-            std = math.sqrt(max(float(np.linalg.eigvalsh(np.asarray(inp.estimate.covariance, float)).max()), 0.0)) \
-                if inp.estimate is not None else 0.0
+            std = math.sqrt(self.fix_var)       # of the estimate behind the fix (_update_estimate)
             if self.settle_since is None:
                 self.settle_since = now
             if std > self.cfg.approach.plan_max_std_m and now - self.settle_since < sc.settle_timeout_s:

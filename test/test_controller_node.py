@@ -16,6 +16,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 
 from procan_ros.nodes.node_runtime import stamp_from_seconds
 from procan_ros.robot_config import JOINT_NAMES, load_robot_config
+from node_process import stop_node
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -89,12 +90,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
             spin(0.1)
         assert proc.poll() is None, "controller died"
     finally:
-        if proc.poll() is None:
-            proc.send_signal(2)
-        out = proc.communicate(timeout=30)[0]
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        out = stop_node(proc, ex, node, ctx, timeout=30)
     assert proc.returncode == 0, out
     assert len(commands) >= n and all(len(c) == 6 and all(np.isfinite(c)) for c in commands[:n])
     assert phases and phases[0] == "SCAN"

@@ -14,6 +14,7 @@ from procan_ros.detection.model import MODEL_VERSION, CubeNet, decode, nms
 from procan_ros.detection.refine import HALF, STRIP_H, apply_offsets, extract_strips, target_offsets
 from procan_ros.detection.weights import (WeightsError, default_weights_path, load_backbone_state, load_weights,
                                           save_weights)
+from node_process import stop_node
 
 #: floors the shipped weights must reach on the small set generated below (README states them)
 # (the v2 weights give mAP@0.5 1.000, mAP@0.5:0.95 0.966, median centre error 0.96 px on it; without
@@ -284,10 +285,5 @@ def test_node_detects_keeps_the_header_and_counts_bad_frames(ros_environment, fl
         assert debug and debug[-1].encoding == "rgb8" and debug[-1].width == 853
         assert proc.poll() is None
     finally:
-        if proc.poll() is None:
-            proc.send_signal(2)
-        out = proc.communicate(timeout=20)[0]
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        out = stop_node(proc, ex, node, ctx)
     assert "dropped" in out and proc.returncode == 0, out

@@ -20,6 +20,7 @@ from procan_ros.nodes.node_runtime import stamp_from_seconds
 from procan_ros.robot_config import JOINT_NAMES
 from procan_ros.sensor_poses import SensorPoses
 from procan_ros.world_sim import CameraModel
+from node_process import stop_node
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -129,12 +130,7 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
             spin(0.1)
         assert proc.poll() is None, "range_fusion died"
     finally:
-        if proc.poll() is None:
-            proc.send_signal(2)
-        out = proc.communicate(timeout=20)[0]
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        out = stop_node(proc, ex, node, ctx)
     assert proc.returncode == 0, out
     assert int(counts["detections_before_camera_info"]) == early >= 1, counts  # none after camera_info
     assert counts["detections_malformed"] == "1", counts

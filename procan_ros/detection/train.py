@@ -38,6 +38,19 @@ DEFAULTS = {"epochs": 9, "batch": 32, "lr": 3e-3, "weight_decay": 5e-4, "seed": 
             "threads": 1, "width": [16, 32, 64, 96, 128]}
 
 
+def warmup_cosine(lr: float, total: int):
+    """Learning rate per step (0 … ``total`` − 1): linear warm-up over the first 5 % of the steps,
+    then a cosine decay to 2 % of ``lr``."""
+    warm = max(1, int(0.05 * total))
+
+    def lr_at(step: int) -> float:
+        if step < warm:
+            return lr * (step + 1) / warm
+        p = (step - warm) / max(1, total - warm)
+        return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
+    return lr_at
+
+
 def _batches(n, batch, rng):
     order = rng.permutation(n)
     for i in range(0, n - batch + 1, batch):
@@ -124,13 +137,7 @@ def train(data_dir: str, out: str, epochs: int = DEFAULTS["epochs"], batch: int 
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     steps_per_epoch = n_train // batch
     total = epochs * steps_per_epoch
-    warm = max(1, int(0.05 * total))
-
-    def lr_at(step):
-        if step < warm:
-            return lr * (step + 1) / warm
-        p = (step - warm) / max(1, total - warm)
-        return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
+    lr_at = warmup_cosine(lr, total)
 
     recipe = {"command": command, "data": str(data_dir), "data_meta": {k: meta[k] for k in
               ("generator_version", "split", "seed", "n", "store_size")},
@@ -291,13 +298,7 @@ def train_refiner(model, data_dir: str, out: str, epochs: int | None = None, bat
     n_pos = sum(len(b) > 0 for b in boxes[:n_train])
     steps_per_epoch = max(1, 4 * n_pos // batch)
     total = epochs * steps_per_epoch
-    warm = max(1, int(0.05 * total))
-
-    def lr_at(step):
-        if step < warm:
-            return lr * (step + 1) / warm
-        p = (step - warm) / max(1, total - warm)
-        return lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
+    lr_at = warmup_cosine(lr, total)
 
     def val_err():
         """Median centre error (input px) on the held-out images: one-stage vs refined."""
