@@ -82,11 +82,15 @@ common:
     # Face normals are in the cube's frame (the world axes unless the estimate carries an orientation).
     directions: [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     max_tilt_rad: 0.14              # a face normal may lean this far towards the line of sight (8°: the cube's cross-section grows to 0.0565 m half)
-    # No direction feasible within max_tilt_rad (exp4: the yawed cube, 62 cm out): the face normals
-    # lean further, one step at a time, while the cube's silhouette across the tool axis stays
+    # The face normals also lean further, while the cube's silhouette across the tool axis stays
     # fit_margin_m inside the cage (inner half width 0.07 m, robot.yaml); the cage's roll then
-    # minimises that silhouette (procan_ros/rmrc.py cage_rotation).
-    extra_tilts_rad: [0.21, 0.28, 0.35]
+    # minimises that silhouette (procan_ros/rmrc.py cage_rotation). Every level up to the last
+    # extra tilt is planned and the lowest score wins: a larger lean can keep the arm more upright
+    # and turn the base less (exp2_1: 0.29 rad predicted at 16° against 0.38 at 8°). The fallback
+    # levels only when none of those is feasible (exp4: the yawed cube, 62 cm out); a 20° plan won
+    # on score where 16° was feasible, and its servo stalled near a singularity.
+    extra_tilts_rad: [0.21, 0.28]
+    fallback_tilts_rad: [0.35]
     fit_margin_m: 0.006
     standoff_m: 0.16                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
@@ -112,7 +116,7 @@ common:
     blind_s: 4.0                    # the world-frame fix of a still target is used this long while the camera looks away
     clearance_m: 0.010              # the cage and wrist keep this far from the cube (faces along world axes) on the way
     via_tolerance_rad: 0.08         # a via pose counts as passed within this (max joint error)
-    rotation_cost: 4.0              # plan score: weighted joint travel (rad) + this × predicted base rotation (rad)
+    rotation_cost: 10.0             # plan score: predicted duration (s) + this × predicted max base rotation (rad)
 
   servo:                            # reactive phase: PID on the fused error, GJM rates
     # Axes of the PID: depth along the approach direction, lateral and vertical across it.
@@ -144,8 +148,14 @@ common:
 
   retract:
     pose: stowed
-    keep_joints: [j1]               # the fold of `stowed`, j1 left where it is (exp3 works behind the base: J1 ≈ π)
-    speed_fraction: 0.9             # of ω40 (payload)
+    # Goal options: the fold of `stowed` with these joints left as at the capture (j1: exp3 works
+    # behind the base, J1 ≈ π, no needless slew with the payload). Each option and path is
+    # predicted with the payload; a path that brings the held cube within approach.clearance_m of
+    # the robot (other than the cage) is rejected, and the best score (approach.rotation_cost)
+    # wins. Turning the wrist to `stowed` swings the 2 kg payload and turns the base 0.45 rad
+    # (exp2_1, the study's heavy base); folding j2/j3 with the wrist kept, hardly at all.
+    keep_joint_options: [[j1], [j1, j4, j5, j6]]
+    speed_fraction: 0.8             # of ω40 (payload; the servos' 15 mrad steps add up to 0.05 rad/s over 300 ms)
     gain: 2.0
     tolerance_rad: 0.03
     timeout_s: 40.0

@@ -12,8 +12,10 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   paths that bring the robot's collision geometry within ``approach.clearance_m`` of the cube
   (:class:`procan_ros.cube_clearance.CubeClearance`), or whose capture pose is out of reach once
   the base has recoiled on the last leg, are rejected; the shortest with the least predicted
-  base rotation wins. No direction feasible within ``approach.max_tilt_rad`` of a face normal:
-  the normals lean further (``approach.extra_tilts_rad``) while the cube still fits the cage.
+  base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
+  normals lean further (``approach.extra_tilts_rad``, each level planned, the best score wins)
+  while the cube still fits the cage; ``approach.fallback_tilts_rad`` only when none of those
+  is feasible.
   The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
   poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
@@ -43,7 +45,9 @@ The controller never sees ground truth.
 """
 from __future__ import annotations
 
+import copy
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Dict, List, Optional, Tuple
@@ -181,17 +185,20 @@ class CaptureController:
     """
 
     def __init__(self, robot: RobotConfig, config: ControllerConfig, base_mass: float,
-                 reach: Optional[ReachBound] = None):
+                 reach: Optional[ReachBound] = None, background_planning: bool = False):
         self.robot = robot
         self.cfg = config
         self.model = dyn.build_model(base_mass)
         self.data = self.model.createData()
         self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
                                           base_mass)
-        self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joints
+        self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
         self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
         self.payload_data = self.payload_model.createData()
         self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
+        # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
+        # seconds); inline (lock-step, tests): the cycle waits and runs are deterministic
+        self.planner = BackgroundPlanner(self) if background_planning else None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -224,6 +231,8 @@ class CaptureController:
         self.retract_via: Optional[List[np.ndarray]] = None
         self.retract_goal: Optional[np.ndarray] = None
         self.plan_rejections: Dict[str, int] = {}
+        if getattr(self, "planner", None) is not None:
+            self.planner.discard()
         # the cube's face axes (columns, world): the world axes unless the estimate has an orientation
         self.target_axes = np.eye(3)
 
@@ -385,20 +394,26 @@ class CaptureController:
         return self.cube_clearance(q, target_world, self.target_axes)
 
     def simulate_path(self, q0, waypoints, speed_limit, target_world=None, dt: Optional[float] = None,
-                      payload: bool = False, speed_fraction: Optional[float] = None):
+                      payload: bool = False, speed_fraction: Optional[float] = None,
+                      held_clearance: bool = False):
         """Free-floating prediction of a joint-space path: straight lines through ``waypoints``
         (rad) at ``approach.speed_fraction`` of ``speed_limit`` (uniform scaling, as the command),
         the base integrated from the zero-momentum base twist −H_b⁻¹H_bm θ̇ (Pinocchio
         ``integrate`` on the free-flyer). Returns (final q (13,), max base rotation angle from
         the world axes (rad), least clearance to ``target_world`` (m), duration (s)).
-        ``payload``: with the CubeSat held at the TCP (:func:`payload_model`)."""
+        ``payload``: with the CubeSat held at the TCP (:func:`payload_model`);
+        ``held_clearance``: the clearance is the held cube's (:meth:`held_clearance`)."""
         dt = dt or self.cfg.approach.predict_step_s
         frac = self.cfg.approach.speed_fraction if speed_fraction is None else speed_fraction
         caps = frac * np.asarray(speed_limit, dtype=float)
         model, data = (self.payload_model, self.payload_data) if payload else (self.model, self.data)
         q = np.asarray(q0, dtype=float).copy()
         rot_max = float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix())))
-        clear = self.clearance(q, target_world) if target_world is not None else float("inf")
+        def clearance(q):
+            if held_clearance:
+                return self.held_clearance(q)
+            return self.clearance(q, target_world) if target_world is not None else float("inf")
+        clear = clearance(q)
         duration = 0.0
         for wp in waypoints:
             for _ in range(400):
@@ -413,8 +428,8 @@ class CaptureController:
                 duration += step
                 rot_max = max(rot_max, float(np.linalg.norm(
                     pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
-                if target_world is not None:
-                    clear = min(clear, self.clearance(q, target_world))
+                if target_world is not None or held_clearance:
+                    clear = min(clear, clearance(q))
         return q, rot_max, clear, duration
 
     @staticmethod
@@ -464,20 +479,34 @@ class CaptureController:
             rejected[why] = rejected.get(why, 0) + 1
         fit_half = self.robot.tool_cage["inner_width_m"] / 2 - ap.fit_margin_m
         best: Optional[Plan] = None
-        # a larger tilt only when no direction was feasible with a smaller one
-        for tilt in (ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad):
-            candidates = []
-            for spec in ap.directions:
-                a_w, label = self._direction(spec, target_world, q0, tilt)
-                mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
-                                             fit_half, reject)
-                # the solutions nearest to the current joints go on to the path prediction
-                mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
-                candidates += mine[:ap.candidates_per_direction]
-            best = self._best_path(candidates, q0, joints, target_world, limit, reject)
+        # every tilt level up to the last extra tilt is planned and the best score wins (a larger
+        # lean can keep the arm more upright and turn the base less: exp2_1 0.29 rad at 16°
+        # against 0.38 at 8°); the fallback tilts only when none of those is feasible
+        levels = [(ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad)] + [(t,) for t in ap.fallback_tilts_rad]
+        for group in levels:
+            for tilt in group:
+                candidates = []
+                for spec in ap.directions:
+                    a_w, label = self._direction(spec, target_world, q0, tilt)
+                    mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
+                                                 fit_half, reject)
+                    # the solutions nearest to the current joints go on to the path prediction
+                    mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
+                    candidates += mine[:ap.candidates_per_direction]
+                plan = self._best_path(candidates, q0, joints, target_world, limit, reject)
+                if plan is not None and (best is None or plan.score < best.score):
+                    best = plan
             if best is not None:
                 break
         return best
+
+    def _plan(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[bool, Optional[Plan]]:
+        """(ready, plan) for ``target_world``: inline, :meth:`make_plan` now; with a background
+        planner, (False, None) while the worker plans (the caller holds), then its result. A
+        result is for the phase it was asked in: one asked before a phase change is dropped."""
+        if self.planner is None:
+            return True, self.make_plan(target_world, inp)
+        return self.planner.poll(self, (self.phase, self.phase_since), target_world, inp)
 
     def _pose_candidates(self, a_w, label, target_world, seeds, base_p, base_q, fit_half, reject):
         """Pre-capture and capture poses (fixed-base IK from each seed, base at (base_p, base_q))
@@ -619,7 +648,10 @@ class CaptureController:
             if reason is not None:
                 self._enter(Phase.ABORT, now, reason)
                 return np.zeros(N_JOINTS), {}
-            plan = self.make_plan(target, inp)
+            ready, plan = self._plan(target, inp)
+            if not ready:
+                self.reason = "target found: planning the approach (holding)"
+                return np.zeros(N_JOINTS), {}
             if plan is None:
                 why = ", ".join(f"{k}: {v}" for k, v in self.plan_rejections.items())
                 self._enter(Phase.ABORT, now, f"no feasible approach for any direction ({why})")
@@ -702,7 +734,10 @@ class CaptureController:
         if shift > ap.replan_shift_m and math.sqrt(self.fix_var) <= ap.plan_max_std_m:
             # the target moved (or its estimate converged; an uncertain estimate from an odd view
             # does not re-plan: the pre-capture pose looks at the target again): plan again
-            plan = self.make_plan(target, inp)
+            ready, plan = self._plan(target, inp)
+            if not ready:
+                self.reason = f"re-planning for a {shift * 100:.1f} cm shift (holding)"
+                return np.zeros(N_JOINTS), {}
             if plan is None and shift > ap.replan_abort_shift_m:
                 self._enter(Phase.ABORT, now, f"no feasible approach after the target moved {shift * 100:.1f} cm")
                 return np.zeros(N_JOINTS), {}
@@ -864,10 +899,7 @@ class CaptureController:
             return np.zeros(N_JOINTS), {}
         joints = np.asarray(inp.joint_position, float)
         if self.retract_goal is None:
-            # the stowed fold, with the kept joints (j1) where they are: no needless slew with the payload
-            self.retract_goal = self.retract_pose.copy()
-            keep = list(rt.keep_joints)
-            self.retract_goal[keep] = joints[keep]
+            self.retract_via, self.retract_goal = self.plan_retract(q)
         err = float(np.max(np.abs(joints - self.retract_goal)))
         if err < rt.tolerance_rad:
             self._enter(Phase.DONE, now, "stowed with the payload")
@@ -875,8 +907,6 @@ class CaptureController:
         if now - self.phase_since > rt.timeout_s:
             self._enter(Phase.ABORT, now, f"retract timeout ({rt.timeout_s:g} s)")
             return np.zeros(N_JOINTS), {}
-        if self.retract_via is None:
-            self.retract_via = self.plan_retract(q)
         while self.retract_via and np.max(np.abs(joints - self.retract_via[0])) < self.cfg.approach.via_tolerance_rad:
             self.retract_via.pop(0)
         goal = self.retract_via[0] if self.retract_via else self.retract_goal
@@ -886,20 +916,86 @@ class CaptureController:
                                        min_speed_fraction=self.cfg.approach.cruise_fraction * rt.speed_fraction)
         return rates, {"retract_error_rad": err, "via_left": len(self.retract_via)}
 
-    def plan_retract(self, q) -> List[np.ndarray]:
-        """Joint waypoints (rad) before the retract pose: the path option (straight, wrist first,
-        arm first, elbow first) whose free-floating prediction with the payload turns the base
-        least (score: duration + ``approach.rotation_cost`` × predicted max rotation)."""
+    def plan_retract(self, q) -> Tuple[List[np.ndarray], np.ndarray]:
+        """(joint waypoints before the goal, goal) (rad) of the retraction from ``q`` (13,): for
+        each goal of ``retract.keep_joint_options`` (the ``retract.pose`` fold with those joints
+        left as they are) and each path option (straight, wrist / arm / elbow / j1 first), the
+        free-floating prediction with the payload; paths that bring the held cube within
+        ``approach.clearance_m`` of the robot (other than the cage holding it) are rejected; the
+        lowest score (duration + ``approach.rotation_cost`` × predicted max rotation) wins. When
+        every path is rejected, the first goal's straight path."""
         rt = self.cfg.retract
-        best, best_score = [], float("inf")
-        for name, path in self._path_options(np.asarray(q[7:]), self.retract_goal):
-            _, rot_max, _, duration = self.simulate_path(q, path, self.robot.velocity_limit_payload,
-                                                         payload=True, speed_fraction=rt.speed_fraction)
-            score = duration + self.cfg.approach.rotation_cost * rot_max
-            if score < best_score:
-                best, best_score = [np.asarray(w) for w in path[:-1]], score
-                self.retract_prediction = (name, rot_max, duration)
-        return best
+        joints = np.asarray(q[7:], dtype=float)
+        best, best_score = None, float("inf")
+        fallback = None
+        for keep in rt.keep_joint_options:
+            goal = self.retract_pose.copy()
+            goal[list(keep)] = joints[list(keep)]
+            if fallback is None:
+                fallback = ([], goal)
+            for name, path in self._path_options(joints, goal):
+                _, rot_max, clear, duration = self.simulate_path(
+                    q, path, self.robot.velocity_limit_payload, payload=True,
+                    speed_fraction=rt.speed_fraction, held_clearance=True)
+                if clear < self.cfg.approach.clearance_m:
+                    continue
+                score = duration + self.cfg.approach.rotation_cost * rot_max
+                if score < best_score:
+                    best, best_score = ([np.asarray(w) for w in path[:-1]], goal), score
+                    self.retract_prediction = (name, tuple(keep), rot_max, duration)
+        return best if best is not None else fallback
+
+    def held_clearance(self, q) -> float:
+        """Least distance (m) from a cube held at the TCP (faces along the TCP axes) to the
+        robot's collision shapes other than the cage's four panels around it."""
+        tcp, rot = rmrc.tcp_pose(self.model, self.data, q)
+        d = self.cube_clearance.distances(q, tcp, rot)
+        return float(np.min(d[self.cube_clearance.holder_free]))
+
+
+class BackgroundPlanner:
+    """Runs :meth:`CaptureController.make_plan` in one worker thread on a twin of the controller
+    with its own Pinocchio data and collision data (the cycle keeps using the controller's).
+
+    :meth:`poll` submits a plan for a key (the phase and its start) and answers (False, None)
+    until it is done, then (True, plan) once; the twin's rejection counts are copied back. A
+    result for another key is dropped and a new plan asked."""
+
+    def __init__(self, controller: "CaptureController"):
+        self.twin = copy.copy(controller)
+        self.twin.planner = None
+        self.twin.data = controller.model.createData()
+        self.twin.payload_data = controller.payload_model.createData()
+        self.twin.cube_clearance = CubeClearance(controller.model, controller.robot.cubesat_edge)
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="capture-planner")
+        self.future: Optional[Future] = None
+        self.key = None
+
+    def _run(self, target_axes, target_world, inp):
+        self.twin.target_axes = target_axes
+        plan = self.twin.make_plan(target_world, inp)
+        return plan, dict(self.twin.plan_rejections)
+
+    def poll(self, controller, key, target_world, inp) -> Tuple[bool, Optional[Plan]]:
+        if self.future is not None and self.future.done():
+            if self.key == key:
+                plan, rejections = self.future.result()
+                self.future, self.key = None, None
+                controller.plan_rejections = rejections
+                return True, plan
+            self.future, self.key = None, None
+        if self.future is None:
+            self.key = key
+            self.future = self.pool.submit(self._run, controller.target_axes.copy(),
+                                           np.asarray(target_world, float).copy(), copy.deepcopy(inp))
+        return False, None
+
+    def discard(self) -> None:
+        """Forget the plan in progress (its result will be dropped)."""
+        self.key = object()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
 
 
 def payload_model(model: pin.Model, mass: float, edge: float) -> pin.Model:

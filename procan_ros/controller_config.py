@@ -89,7 +89,8 @@ class ScanSettings:
 class ApproachSettings:
     directions: Tuple[object, ...]        # "radial" or unit 3-vectors in world
     max_tilt_rad: float
-    extra_tilts_rad: Tuple[float, ...]    # larger tilts tried, in order, when none is feasible at max_tilt_rad
+    extra_tilts_rad: Tuple[float, ...]    # larger tilts, each planned too: the lowest score wins
+    fallback_tilts_rad: Tuple[float, ...] # larger still, in order, only when none of those is feasible
     fit_margin_m: float                   # the cube's silhouette keeps this far inside the cage
     standoff_m: float
     gain: float
@@ -148,7 +149,7 @@ class CaptureSettings:
 @dataclass(frozen=True)
 class RetractSettings:
     pose: str
-    keep_joints: Tuple[int, ...]      # 0-based joints left where they are at the capture
+    keep_joint_options: Tuple[Tuple[int, ...], ...]   # 0-based joints left as at the capture, per goal option
     speed_fraction: float
     gain: float
     tolerance_rad: float
@@ -313,14 +314,20 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     seeds = a.get("ik_seeds")
     if not isinstance(seeds, list):
         raise ConfigError("approach.ik_seeds must be a list of joint vectors")
-    tilts = a.get("extra_tilts_rad")
-    if not isinstance(tilts, list):
-        raise ConfigError(f"approach.extra_tilts_rad must be a list of angles (rad), got {tilts!r}")
-    tilts = _vec("approach.extra_tilts_rad", tilts, len(tilts), positive=True)
+    levels = []
+    for key in ("extra_tilts_rad", "fallback_tilts_rad"):
+        value = a.get(key)
+        if not isinstance(value, list):
+            raise ConfigError(f"approach.{key} must be a list of angles (rad), got {value!r}")
+        levels.append(_vec(f"approach.{key}", value, len(value), positive=True) if value else ())
+    n_extra = len(levels[0])
+    tilts = tuple(levels[0]) + tuple(levels[1])
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
-        raise ConfigError(f"approach.extra_tilts_rad must rise above approach.max_tilt_rad, got {list(tilts)}")
+        raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "
+                          f"approach.max_tilt_rad, got {list(tilts)}")
     approach = _build(ApproachSettings, a, "approach.",
-                      {"directions": parsed_dirs, "extra_tilts_rad": tilts,
+                      {"directions": parsed_dirs, "extra_tilts_rad": tilts[:n_extra],
+                       "fallback_tilts_rad": tilts[n_extra:],
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},
@@ -339,11 +346,14 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     rt = _section(merged, "retract")
     if not isinstance(rt.get("pose"), str):
         raise ConfigError(f"retract.pose must be a pose name of config/robot.yaml, got {rt.get('pose')!r}")
-    keep = rt.get("keep_joints")
-    if not isinstance(keep, list) or any(n not in joint_names for n in keep):
-        raise ConfigError(f"retract.keep_joints must be a list of joint names of {joint_names}, got {keep!r}")
+    options = rt.get("keep_joint_options")
+    if not isinstance(options, list) or not options or any(
+            not isinstance(keep, list) or any(n not in joint_names for n in keep) for keep in options):
+        raise ConfigError("retract.keep_joint_options must be a non-empty list of lists of joint names of "
+                          f"{joint_names}, got {options!r}")
     retract = _build(RetractSettings, rt, "retract.",
-                     {"pose": rt["pose"], "keep_joints": tuple(joint_names.index(n) for n in keep)},
+                     {"pose": rt["pose"], "keep_joint_options": tuple(
+                         tuple(joint_names.index(n) for n in keep) for keep in options)},
                      speed_fraction={"positive": True, "upper": 1.0})
     abort = _build(AbortSettings, _section(merged, "abort"), "abort.",
                    reach_margin_m={"nonneg": True})

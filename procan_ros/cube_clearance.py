@@ -38,6 +38,11 @@ class CubeClearance:
             self.geom.addCollisionPair(pin.CollisionPair(i, self.cube_id))
         self.geom_data = self.geom.createData()
         self.names = [self.geom.geometryObjects[i].name for i in robot_ids]
+        # the shapes a cube held in the cage is not checked against: the four net panels, which
+        # are the tool link's collision boxes after its first, the camera housing
+        # (procan_ros/urdf_builder.py)
+        tool = [i for i in robot_ids if self.geom.geometryObjects[i].parentJoint == model.njoints - 1]
+        self.holder_free = np.array([i not in tool[1:] for i in robot_ids])
 
     def distances(self, q, centre, axes=np.eye(3)) -> np.ndarray:
         """Distance (m) of each robot collision shape (in :attr:`names` order) to the cube."""

@@ -7,8 +7,10 @@ the table goes to ``<out>/experiments.md`` and ``<out>/experiments.json``.
 
 Figures (ours from each run's summary; the study's from the scenario's ``study:`` section):
 time to capture (s, sim), max joint torque and its joint (N·m), max base displacement (cm) and
-axis, max base attitude (rad) and its Euler axis (α, β, γ about the inertial X, Y, Z), energy
-(mAh and J), outcome; plus the free-floating reach bound's margin (m, > 0 inside).
+axis, max base attitude (rad) and its Euler axis (α, β, γ about the inertial X, Y, Z) over the
+whole run and until the capture (the study's runs ended there: its retraction was not
+evaluated), energy (mAh and J), outcome; plus the free-floating reach bound's margin (m, > 0
+inside).
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
     """One table row (plain numbers) from a run summary and the scenario's study figures."""
     joint, torque = _max_item(summary.get("joint_torque_max_nm"))
     axis, attitude = _max_item(summary.get("base_attitude_max_rad"))
+    axis_capture, attitude_capture = _max_item(summary.get("base_attitude_max_until_capture_rad"))
     disp_axis, _ = _max_item(summary.get("base_displacement_max_axis_m"))
     captured = bool(summary.get("captured"))
     final = summary.get("final_phase")
@@ -50,6 +53,7 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
         "torque_max_nm": torque, "torque_joint": joint,
         "base_displacement_max_m": summary.get("base_displacement_max_m"), "base_displacement_axis": disp_axis,
         "attitude_max_rad": attitude, "attitude_axis": axis,
+        "attitude_until_capture_rad": attitude_capture, "attitude_until_capture_axis": axis_capture,
         "energy_mah": summary.get("energy_mah"), "energy_j": summary.get("energy_j"),
         "reach_margin_m": summary.get("reach_margin_m"),
         "final_tcp_error_m": summary.get("final_tcp_error_m"),
@@ -65,16 +69,19 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
 def markdown_table(rows: Sequence[Dict]) -> str:
     """Ours beside the study's, one scenario per row pair."""
     head = ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
-            "| max attitude (rad, axis) | energy | reach margin (m) |\n|---|---|---|---|---|---|---|---|---|\n")
+            "| max attitude (rad, axis) | until capture | energy | reach margin (m) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         s = r["study"] or {}
         ax = AXIS_NAMES.get(r["attitude_axis"], r["attitude_axis"] or "")
+        axc = AXIS_NAMES.get(r.get("attitude_until_capture_axis"), r.get("attitude_until_capture_axis") or "")
         lines.append(
             f"| {r['scenario']} | ours | {r['outcome']} | {_f(r['time_to_capture_s'], '.1f')} "
             f"| {_f(r['torque_max_nm'], '.3f')} {r['torque_joint'] or ''} "
             f"| {_f(r['base_displacement_max_m'], '.2f', 100)} {(r['base_displacement_axis'] or '').upper()} "
             f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
+            f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc} "
             f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
             f"| {_f(r['reach_margin_m'], '+.3f')} |")
         sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
@@ -82,7 +89,7 @@ def markdown_table(rows: Sequence[Dict]) -> str:
             f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
             f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''} "
             f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()} "
-            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} "
+            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} | (run ends there) "
             f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | |")
     return head + "\n".join(lines) + "\n"
 

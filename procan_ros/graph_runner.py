@@ -86,7 +86,9 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
     specs = [NodeSpec("recorder", "recorder", "recorder", recorder),
              NodeSpec("servo_driver", "servo_driver", "servo_driver", driver),
              NodeSpec("commander", opts.commander, opts.commander,
-                      {"base_mass": str(scenario.base_mass)} if perception else {}),
+                      {"base_mass": str(scenario.base_mass),
+                       # lock-step: the world waits for the plan (deterministic); real time: plan in a thread
+                       "background_planning": not opts.lockstep} if perception else {}),
              NodeSpec("world", "world", "world", world)]
     if perception:
         specs[2:2] = [NodeSpec("detector", "detector", "detector", {}),

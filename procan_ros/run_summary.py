@@ -66,13 +66,19 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         euler = Rotation.from_quat(quat).as_euler("xyz")  # α, β, γ about the inertial X, Y, Z
         summary["base_attitude_max_rad"] = dict(zip(("alpha", "beta", "gamma"),
                                                      np.abs(euler).max(axis=0).tolist()))
+        # the study's runs ended at the capture (its retraction was not evaluated): the same span
+        t_odom = np.array([t for t, _ in odom])
+        if captured_times and np.any(t_odom <= captured_times[0]):
+            summary["base_attitude_max_until_capture_rad"] = dict(zip(
+                ("alpha", "beta", "gamma"), np.abs(euler[t_odom <= captured_times[0]]).max(axis=0).tolist()))
     if joints:
         eff = np.array([m.effort for _, m in joints])
         vel = np.array([m.velocity for _, m in joints])
         summary["joint_torque_max_nm"] = dict(zip(JOINT_NAMES, np.abs(eff).max(axis=0).tolist()))
         summary["joint_speed_max_rad_s"] = dict(zip(JOINT_NAMES, np.abs(vel).max(axis=0).tolist()))
         # the servos chase 15 mrad PWM steps: instantaneous peaks exceed the mean rate; the
-        # 100 ms mean is what the limits ω / ω40 are about
+        # 100 ms mean is what the limit ω is about. With the payload the limit ω40 is smaller
+        # (j1/j2: 0.25 rad/s) and one step in 100 ms is 0.15 rad/s: the mean over 300 ms
         t = np.array([seconds_from_stamp(m.header.stamp) for _, m in joints])  # stamps, not receive times
         pos = np.array([m.position for _, m in joints])
         order = np.argsort(t, kind="stable")
@@ -82,11 +88,12 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         held_from = captured_times[0] if captured_times else None
         mean_rate = _windowed_rate(t, pos, 0.1)
         if mean_rate is not None:
-            rate, t_mid = mean_rate
-            summary["joint_speed_max_100ms_rad_s"] = dict(zip(JOINT_NAMES, rate.max(axis=0).tolist()))
-            if held_from is not None and np.any(t_mid >= held_from):
-                summary["joint_speed_max_100ms_payload_rad_s"] = dict(
-                    zip(JOINT_NAMES, rate[t_mid >= held_from].max(axis=0).tolist()))
+            summary["joint_speed_max_100ms_rad_s"] = dict(zip(JOINT_NAMES, mean_rate[0].max(axis=0).tolist()))
+        held_rate = _windowed_rate(t, pos, 0.3)
+        if held_rate is not None and held_from is not None and np.any(held_rate[1] >= held_from):
+            rate, t_mid = held_rate
+            summary["joint_speed_max_300ms_payload_rad_s"] = dict(
+                zip(JOINT_NAMES, rate[t_mid >= held_from].max(axis=0).tolist()))
     battery = s["/power/battery"]
     if battery:
         last = battery[-1][1]

@@ -94,7 +94,8 @@ def test_scan_sweeps_only_the_wrist_until_the_target_is_seen(controller):
     plan = controller.plan
     assert plan is not None and plan.clearance >= CFG.approach.clearance_m
     # the cage comes in square to the cube: tool x along the (tilted) face normal
-    assert np.degrees(rmrc.axis_angle_error(plan.direction, [0, 0, 1])) <= np.degrees(CFG.approach.max_tilt_rad) + 1e-6
+    largest = max((CFG.approach.max_tilt_rad,) + CFG.approach.extra_tilts_rad + CFG.approach.fallback_tilts_rad)
+    assert np.degrees(rmrc.axis_angle_error(plan.direction, [0, 0, 1])) <= np.degrees(largest) + 1e-6
 
 
 def test_full_cycle_kinematic_to_done(controller):
@@ -118,7 +119,29 @@ def test_full_cycle_kinematic_to_done(controller):
     assert plant.captured and plant.closes >= 1
     goal = controller.retract_goal
     assert np.max(np.abs(plant.q[7:] - goal)) < CFG.retract.tolerance_rad + 1e-6
-    np.testing.assert_allclose(goal[1:], STOWED[1:])
+    np.testing.assert_allclose(goal[1:3], STOWED[1:3])      # the stowed fold of shoulder and elbow
+    name, keep, rotation, _ = controller.retract_prediction
+    free = [j for j in range(6) if j not in keep]
+    np.testing.assert_allclose(goal[free], STOWED[free])
+    assert keep in CFG.retract.keep_joint_options
+
+
+def test_retraction_keeps_the_wrist_when_that_turns_the_base_less(controller):
+    """exp2_1's capture pose: turning the wrist to `stowed` swings the 2 kg payload and turns the
+    base far more than folding j2/j3 with the wrist kept; the held cube stays clear of the robot."""
+    c = fresh(controller)
+    q = dyn.configuration(joints=[0.25, 1.63, 1.60, -0.21, -1.34, 0.05])
+    vias, goal = c.plan_retract(q)
+    name, keep, rotation, _ = c.retract_prediction
+    assert keep == (0, 3, 4, 5)
+    np.testing.assert_allclose(goal, [0.25, STOWED[1], STOWED[2], -0.21, -1.34, 0.05])
+    stowed_goal = STOWED.copy()
+    stowed_goal[0] = 0.25
+    _, rot_stowed, _, _ = c.simulate_path(q, [stowed_goal], ROBOT.velocity_limit_payload, payload=True)
+    assert rotation < rot_stowed - 0.1
+    _, _, clear, _ = c.simulate_path(q, vias + [goal], ROBOT.velocity_limit_payload, payload=True,
+                                     held_clearance=True)
+    assert clear >= CFG.approach.clearance_m
 
 
 def _into_servo(controller):
@@ -231,13 +254,55 @@ def test_a_long_transit_keeps_the_world_fix_of_a_still_target():
     assert [p for _, p, _ in c.events][:2] == ["APPROACH", "SERVO"], c.events
 
 
+def test_tilt_levels_compared_by_score():
+    """Only the first tilt (every larger one a fallback): exp2_1 is feasible there and planned
+    there. With the larger levels compared, the lowest score (duration + rotation_cost ×
+    predicted rotation) wins: for exp2_1 a larger lean that turns the base less."""
+    inp = ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]))
+    ap = CFG.approach
+    first = CaptureController(ROBOT, replace(CFG, approach=replace(
+        ap, extra_tilts_rad=(), fallback_tilts_rad=ap.extra_tilts_rad + ap.fallback_tilts_rad)), HEAVY, reach=REACH)
+    plan_first = first.make_plan(TARGET, inp)
+    assert rmrc.axis_angle_error(plan_first.direction, [0, 0, 1]) <= ap.max_tilt_rad + 1e-6
+    best = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    plan_best = best.make_plan(TARGET, inp)
+    assert plan_best.score <= plan_first.score + 1e-9
+    assert plan_best.predicted_rotation < plan_first.predicted_rotation - 0.05
+
+
+def test_background_planning_holds_then_takes_the_same_plan():
+    """With a worker-thread planner the cycle holds (zero rates) while the plan is made, then
+    enters APPROACH with the plan the inline planner makes."""
+    inline = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    background = CaptureController(ROBOT, CFG, HEAVY, reach=REACH, background_planning=True)
+    try:
+        plant = KinematicPlant(background, STOWED)
+        out = plant.step()
+        assert out.phase == "SCAN" and "planning" in out.reason and not np.any(out.rates)
+        background.planner.future.result(timeout=120)
+        out = plant.step()
+        assert out.phase == "APPROACH", out.reason
+        ref = inline.make_plan(TARGET, ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3),
+                                                    np.array([0, 0, 0, 1.0])))
+        assert background.plan.label == ref.label
+        np.testing.assert_allclose(background.plan.pre_joints, ref.pre_joints, atol=1e-9)
+        # a plan asked in a phase that has ended is dropped, not taken
+        background.reset()
+        plant = KinematicPlant(background, STOWED)
+        assert plant.step().phase == "SCAN"
+        background.reset()
+        background.planner.future.result(timeout=120)
+        assert plant.step().phase == "SCAN"
+    finally:
+        background.planner.close()
+
+
 def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     """exp4's cube (yawed 45°, 62 cm out) has no pre-capture pose within max_tilt_rad of a face
-    normal; the planner leans further (extra_tilts_rad) with the cube still fitting the cage."""
+    normal; the planner leans further (extra_tilts_rad, fallback_tilts_rad) with the cube still
+    fitting the cage."""
     c = fresh(controller)
     inp = ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]))
-    plan = c.make_plan(TARGET, inp)                     # exp2_1: feasible at the first tilt
-    assert rmrc.axis_angle_error(plan.direction, [0, 0, 1]) <= CFG.approach.max_tilt_rad + 1e-6
     c.target_axes = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
     target = np.array([0.367, -0.248, 0.423])
     c.make_plan(target, inp)

@@ -35,7 +35,13 @@ def test_exp2_1_captures_and_stows(exp2_1):
     assert max(r.base_attitude_max_rad) < STUDY_ATTITUDE_RAD  # better than the study ...
 
 
-@pytest.mark.xfail(strict=True, reason="max base attitude ~0.36-0.40 rad (approach pitch, retraction "
-                                       "with the 2 kg payload): not yet half the study's 0.535 rad")
+@pytest.mark.xfail(strict=True, reason="max base attitude 0.29 rad here (pitch at the 16°-tilted pre-capture "
+                                       "pose; the whole graph: 0.22): not yet half the study's 0.535 rad")
 def test_exp2_1_attitude_half_the_study(exp2_1):
     assert max(exp2_1.base_attitude_max_rad) <= STUDY_ATTITUDE_RAD / 2
+
+
+def test_exp2_1_retraction_adds_no_attitude(exp2_1):
+    """The fold with the wrist kept (retract.keep_joint_options) barely turns the base with the
+    2 kg payload: the run's max attitude is the one before the capture."""
+    assert max(exp2_1.base_attitude_max_rad) <= max(exp2_1.base_attitude_before_capture_max_rad) + 0.02

@@ -231,6 +231,7 @@ def test_presets_load_with_the_study_gains():
     (("common", "rmrc", "condition_stop"), 10.0, "condition_stop"),
     (("common", "approach", "extra_tilts_rad"), [0.1], "extra_tilts_rad"),
     (("common", "approach", "extra_tilts_rad"), "0.3", "extra_tilts_rad"),
+    (("common", "approach", "fallback_tilts_rad"), [0.25], "fallback_tilts_rad"),
     (("common", "rmrc", "dampnig_max"), 0.1, "dampnig_max"),
     (("presets", "study", "servo", "latteral"), {}, "latteral"),
 ])

@@ -8,6 +8,10 @@ one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change
 ``/controller/phase`` (String, transient-local, on change) and ``/diagnostics`` (status
 ``controller``: phase, reason, the reach bound of the scenario and the target's margin).
 
+Planning takes seconds: with ``background_planning`` (default) it runs in a worker thread and the
+cycle goes on commanding a hold; ``procan run`` in lock-step turns it off, so the world waits for
+the plan and runs stay deterministic.
+
 Never reads ``/target/ground_truth``. An estimate with NaN values or a non-``base_link`` frame
 is dropped and counted (the core then holds or scans; it also ignores stale estimates).
 """
@@ -44,6 +48,9 @@ class ControllerNode(Node):
         preset = declare(self, "preset", "default", "gains preset of config/controller.yaml (default, study)")
         config_file = declare(self, "config_file", "", "controller YAML (empty: the shipped config/controller.yaml)")
         base_mass = declare(self, "base_mass", "heavy", "base mass: a preset of config/robot.yaml or kg")
+        background = declare(self, "background_planning", True,
+                             "plan the approach in a worker thread, holding meanwhile (real time); "
+                             "false: the cycle waits for the plan (lock-step runs, deterministic)")
         self.diag_period = positive("diagnostics_period_s", declare(
             self, "diagnostics_period_s", 1.0, "period of /diagnostics (s, wall)"))
         robot = load_robot_config()
@@ -56,7 +63,7 @@ class ControllerNode(Node):
         except (ConfigError, ValueError) as exc:
             raise ParameterError("base_mass", str(exc)) from None
         t0 = time.monotonic()
-        self.core = CaptureController(robot, cfg, mass)
+        self.core = CaptureController(robot, cfg, mass, background_planning=bool(background))
         self.get_logger().info(
             f"preset '{preset}', base {mass:g} kg; free-floating reach of |TCP - CoM| "
             f"[{self.core.reach.r_min:.3f}, {self.core.reach.r_max:.3f}] m ({time.monotonic() - t0:.1f} s)")
@@ -208,6 +215,8 @@ class ControllerNode(Node):
         """On shutdown: a last zero-rate command (the servo driver then holds)."""
         self.pub_cmd.publish(Float64MultiArray(data=[0.0] * 6))
         self._publish_diagnostics()
+        if self.core.planner is not None:
+            self.core.planner.close()
 
 
 def _is_number(text: str) -> bool:
