@@ -83,14 +83,19 @@ def base_rate_map(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     return -np.linalg.solve(h_b, h_bm)
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b of two 3-vectors (np.cross is ~10× slower on single vectors; the IK calls it a lot)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def perpendicular_basis(axis) -> np.ndarray:
     """2×3: two unit rows orthogonal to ``axis`` and to each other."""
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = np.cross(a, helper)
+    b1 = cross3(a, helper)
     b1 /= np.linalg.norm(b1)
-    return np.vstack([b1, np.cross(a, b1)])
+    return np.array([b1, cross3(a, b1)])
 
 
 def axis_alignment_rate(tool_axis, desired_axis, gain: float, max_rate: float) -> np.ndarray:
@@ -99,7 +104,7 @@ def axis_alignment_rate(tool_axis, desired_axis, gain: float, max_rate: float) -
     a = np.asarray(tool_axis, dtype=float)
     d = np.asarray(desired_axis, dtype=float)
     a, d = a / np.linalg.norm(a), d / np.linalg.norm(d)
-    c = np.cross(a, d)
+    c = cross3(a, d)
     s = np.linalg.norm(c)
     angle = float(np.arctan2(s, np.dot(a, d)))
     if s < 1e-9:
@@ -114,7 +119,7 @@ def axis_angle_error(tool_axis, desired_axis) -> float:
     """Angle (rad) between two directions."""
     a = np.asarray(tool_axis, dtype=float)
     d = np.asarray(desired_axis, dtype=float)
-    return float(np.arctan2(np.linalg.norm(np.cross(a, d)), np.dot(a, d)))
+    return float(np.arctan2(np.linalg.norm(cross3(a, d)), np.dot(a, d)))
 
 
 def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
@@ -372,8 +377,9 @@ def solve_ik(model: pin.Model, data: pin.Data, joints0, target_position, target_
     axis = None if target_axis is None else np.asarray(target_axis, dtype=float) / np.linalg.norm(target_axis)
     fid = dyn.frame_id(model, "tcp")
     pos_err, ang_err = float("inf"), 0.0
+    q = dyn.configuration(base_position, base_quaternion, joints)
     for it in range(settings.iterations + 1):
-        q = dyn.configuration(base_position, base_quaternion, joints)
+        q[7:] = joints                      # the base part of q (7) stays
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         pose = data.oMf[fid]
