@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from enum import Enum
@@ -198,6 +199,7 @@ class CaptureController:
         self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
         # seconds); inline (lock-step, tests): the cycle waits and runs are deterministic
+        self.cancel = threading.Event()   # set: a plan in progress gives up (BackgroundPlanner.close)
         self.planner = BackgroundPlanner(self) if background_planning else None
         self.reset()
 
@@ -487,6 +489,8 @@ class CaptureController:
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
+                    if self.cancel.is_set():             # the background planner is closing
+                        return None
                     a_w, label = self._direction(spec, target_world, q0, tilt)
                     mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
                                                  fit_half, reject)
@@ -964,6 +968,7 @@ class BackgroundPlanner:
     def __init__(self, controller: "CaptureController"):
         self.twin = copy.copy(controller)
         self.twin.planner = None
+        self.twin.cancel = threading.Event()
         self.twin.data = controller.model.createData()
         self.twin.payload_data = controller.payload_model.createData()
         self.twin.cube_clearance = CubeClearance(controller.model, controller.robot.cubesat_edge)
@@ -995,6 +1000,9 @@ class BackgroundPlanner:
         self.key = object()
 
     def close(self) -> None:
+        """Stop: a plan in progress gives up at its next approach direction (~0.1 s), so the
+        process can exit (the pool's thread is joined at exit)."""
+        self.twin.cancel.set()
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 

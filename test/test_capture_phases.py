@@ -7,6 +7,7 @@ test_closed_loop.py.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -293,6 +294,14 @@ def test_background_planning_holds_then_takes_the_same_plan():
         background.reset()
         background.planner.future.result(timeout=120)
         assert plant.step().phase == "SCAN"
+        # closing gives up the plan in progress at once
+        future = background.planner.future
+        t0 = time.monotonic()
+        background.planner.close()
+        while not future.done() and time.monotonic() - t0 < 5.0:   # (wait() misses a cancel)
+            time.sleep(0.01)
+        assert time.monotonic() - t0 < 1.0
+        assert future.cancelled() or future.result()[0] is None
     finally:
         background.planner.close()
 

@@ -85,6 +85,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
             end = time.monotonic() + 30  # lock-step style: the next cycle after this one's command
             while len(commands) < k + 1 and time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.01)
+            assert len(commands) >= k + 1, f"no command for cycle {k} within 30 s"
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2):
             spin(0.1)
