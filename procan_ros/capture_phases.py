@@ -411,11 +411,11 @@ class CaptureController:
         model, data = (self.payload_model, self.payload_data) if payload else (self.model, self.data)
         q = np.asarray(q0, dtype=float).copy()
         rot_max = float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix())))
+        checked = held_clearance or target_world is not None
+
         def clearance(q):
-            if held_clearance:
-                return self.held_clearance(q)
-            return self.clearance(q, target_world) if target_world is not None else float("inf")
-        clear = clearance(q)
+            return self.held_clearance(q) if held_clearance else self.clearance(q, target_world)
+        clear = clearance(q) if checked else float("inf")
         duration = 0.0
         for wp in waypoints:
             for _ in range(400):
@@ -430,7 +430,7 @@ class CaptureController:
                 duration += step
                 rot_max = max(rot_max, float(np.linalg.norm(
                     pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
-                if target_world is not None or held_clearance:
+                if checked:
                     clear = min(clear, clearance(q))
         return q, rot_max, clear, duration
 
@@ -485,13 +485,18 @@ class CaptureController:
         # lean can keep the arm more upright and turn the base less: exp2_1 0.29 rad at 16°
         # against 0.38 at 8°); the fallback tilts only when none of those is feasible
         levels = [(ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad)] + [(t,) for t in ap.fallback_tilts_rad]
-        for group in levels:
+        planned = set()        # a face normal already within a tilt of the line of sight (or facing
+        for group in levels:   # away) gives the same direction at every level: planned once
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
                     if self.cancel.is_set():             # the background planner is closing
                         return None
                     a_w, label = self._direction(spec, target_world, q0, tilt)
+                    key = tuple(np.round(a_w, 12))
+                    if key in planned:
+                        continue
+                    planned.add(key)
                     mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
                                                  fit_half, reject)
                     # the solutions nearest to the current joints go on to the path prediction

@@ -314,20 +314,18 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     seeds = a.get("ik_seeds")
     if not isinstance(seeds, list):
         raise ConfigError("approach.ik_seeds must be a list of joint vectors")
-    levels = []
-    for key in ("extra_tilts_rad", "fallback_tilts_rad"):
+    def tilt_list(key):
         value = a.get(key)
         if not isinstance(value, list):
             raise ConfigError(f"approach.{key} must be a list of angles (rad), got {value!r}")
-        levels.append(_vec(f"approach.{key}", value, len(value), positive=True) if value else ())
-    n_extra = len(levels[0])
-    tilts = tuple(levels[0]) + tuple(levels[1])
+        return tuple(_vec(f"approach.{key}", value, len(value), positive=True)) if value else ()
+    extra, fallback = tilt_list("extra_tilts_rad"), tilt_list("fallback_tilts_rad")
+    tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
         raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "
                           f"approach.max_tilt_rad, got {list(tilts)}")
     approach = _build(ApproachSettings, a, "approach.",
-                      {"directions": parsed_dirs, "extra_tilts_rad": tilts[:n_extra],
-                       "fallback_tilts_rad": tilts[n_extra:],
+                      {"directions": parsed_dirs, "extra_tilts_rad": extra, "fallback_tilts_rad": fallback,
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},
