@@ -12,7 +12,7 @@ the centre projects into the camera image in front of the lens (so SCAN has to f
 ``tracking`` as long as it is seen. The camera is never rendered (render() is the slow part).
 
 Usage (script): ``.venv/bin/python test/closed_loop_harness.py exp2_1 [exp2 ...] [--preset study]
-[--noise 0.003] [--time-limit 60] [--orientation] [--phases]``; prints, per scenario: captured, time to capture, max base
+[--noise 0.003] [--time-limit 60] [--orientation] [--range-fusion] [--phases]``; prints, per scenario: captured, time to capture, max base
 attitude (rad, per axis α β γ about world X Y Z), max joint speed / ω (ω40 while held), collisions.
 """
 from __future__ import annotations
@@ -38,10 +38,60 @@ from procan_ros.reach_bound import ReachBound, reach_bound  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
 from procan_ros.servo_driver_core import ServoDriverCore  # noqa: E402
+from procan_ros.sensor_poses import SensorPoses  # noqa: E402
 from procan_ros.servo_model import load_servo_config  # noqa: E402
+from procan_ros.target_estimator import Detection, Intrinsics, Observation, SensorModel, TargetTracker  # noqa: E402
 from procan_ros.world_sim import ZeroGWorld  # noqa: E402
 
 _REACH_CACHE: Dict[float, ReachBound] = {}
+
+
+class RangeFusionEstimate:
+    """``estimate_fn`` for :func:`run_scenario`: range fusion's core on ground-truth boxes and the
+    world's laser (module docstring). ``pixel_std``: edge noise (px) of the boxes, also the
+    tracker's model."""
+
+    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0):
+        from world_sweep import _true_box  # test-only detector stand-in
+        self._box = _true_box
+        cam = world.camera
+        self.k = Intrinsics(cam.k[0, 0], cam.k[1, 1], cam.k[0, 2], cam.k[1, 2], cam.width, cam.height)
+        self.tracker = TargetTracker(model=SensorModel(pixel_std=pixel_std), seed=seed)
+        self.poses = SensorPoses()
+        self.camera_period = 1.0 / float(world.scenario.world["camera"]["rate_hz"])
+        self.laser_period = 1.0 / float(world.scenario.world["laser"]["rate_hz"])
+        self.next_camera = self.next_laser = 0.0
+        self.pixel_std = pixel_std
+        self.rng = np.random.default_rng(seed)
+        self.last: Optional[TargetEstimate] = None
+
+    def __call__(self, world: ZeroGWorld, state, rng, noise_std) -> Optional[TargetEstimate]:
+        t = state.time
+        self.poses.add_joints(t, world.measured_joints(state))
+        self.poses.add_base(t, state.base_position, state.base_quaternion)
+        _, sensor = self.poses.poses(t)
+        publish = False
+        if t + 1e-9 >= self.next_camera:
+            self.next_camera += self.camera_period
+            box = self._box(world, self.k, self.pixel_std, self.rng)
+            if box is not None:
+                ok = self.tracker.add(Observation(t, self.k, sensor["camera_optical"], Detection(t, *box),
+                                                  sensor["laser"]))
+                publish = ok and self.tracker.tracking(t)
+        if t + 1e-9 >= self.next_laser:
+            self.next_laser += self.laser_period
+            ok = self.tracker.add(Observation(t, self.k, sensor["camera_optical"], laser=sensor["laser"],
+                                              laser_range=world.laser_range()))
+            info = self.tracker.last_info
+            on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
+            publish = publish or (ok and on_cube and self.tracker.tracking(t))
+        if publish:  # as range_fusion's _publish_estimate: world → base_link
+            est = self.tracker.published(t)
+            base_rot = Rotation.from_quat(state.base_quaternion).as_matrix()
+            self.last = TargetEstimate(base_rot.T @ (est.position - state.base_position),
+                                       base_rot.T @ est.covariance @ base_rot, t, True,
+                                       Rotation.from_matrix(base_rot.T @ est.orientation).as_quat())
+        return self.last
 
 
 @dataclass
@@ -104,8 +154,12 @@ def ground_truth_estimate(world: ZeroGWorld, state, rng: np.random.Generator, no
 def run_scenario(name: str, preset: Optional[str] = None, config: Optional[ControllerConfig] = None,
                  noise_std: float = 0.0, time_limit: Optional[float] = None, seed: int = 0,
                  stop_at_capture: bool = False, estimate_fn=None, trace_every: int = 0,
-                 with_orientation: bool = False) -> RunResult:
-    """Run scenario ``name`` closed loop until DONE/ABORT or the time limit (sim s)."""
+                 with_orientation: bool = False, estimator: str = "truth") -> RunResult:
+    """Run scenario ``name`` closed loop until DONE/ABORT or the time limit (sim s).
+    ``estimator``: "truth" (:func:`ground_truth_estimate`) or "range_fusion"
+    (:class:`RangeFusionEstimate`, ``noise_std`` unused); ``estimate_fn`` overrides both."""
+    if estimator not in ("truth", "range_fusion"):
+        raise ValueError(f"estimator must be 'truth' or 'range_fusion', got {estimator!r}")
     wall0 = time.perf_counter()
     robot = load_robot_config()
     servo = load_servo_config()
@@ -118,6 +172,8 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
                                                  cfg.reach, sc.base_mass)
     controller = CaptureController(robot, cfg, sc.base_mass, reach=_REACH_CACHE[sc.base_mass])
     world = ZeroGWorld(sc, robot, servo)
+    if estimate_fn is None and estimator == "range_fusion":
+        estimate_fn = RangeFusionEstimate(world, seed=seed)
     driver = ServoDriverCore(robot, servo, command_period=period, fixed_period=True)
     rng = np.random.default_rng(seed)
     limit = time_limit if time_limit is not None else sc.time_limit
@@ -205,11 +261,14 @@ def main(argv=None) -> int:
     parser.add_argument("--phases", action="store_true", help="print the phase timeline")
     parser.add_argument("--orientation", action="store_true",
                         help="give the controller the cube's true attitude too (range fusion does not estimate it)")
+    parser.add_argument("--range-fusion", action="store_true",
+                        help="estimate from range fusion's core on ground-truth boxes and the laser")
     parser.add_argument("--trace", type=int, default=0, help="print every Nth cycle")
     args = parser.parse_args(argv)
     for name in args.scenarios:
         res = run_scenario(name, preset=args.preset, noise_std=args.noise, time_limit=args.time_limit,
-                           trace_every=args.trace, with_orientation=args.orientation)
+                           trace_every=args.trace, with_orientation=args.orientation,
+                           estimator="range_fusion" if args.range_fusion else "truth")
         print(res.line(), flush=True)
         if args.phases:
             for t, phase, reason in res.phases:

@@ -2,7 +2,8 @@
 
 Runs test/closed_loop_harness.py (test-only: the target estimate there is the world's ground
 truth, seen only while the target is in the camera's view, standing in for detector + range
-fusion). ~5-15 s wall on this machine.
+fusion; or range fusion's core on ground-truth boxes and the laser). ~5-15 s wall each on this
+machine.
 """
 import sys
 from pathlib import Path
@@ -39,6 +40,23 @@ def test_exp2_1_captures_and_stows(exp2_1):
                                        "pose; the whole graph: 0.22): not yet half the study's 0.535 rad")
 def test_exp2_1_attitude_half_the_study(exp2_1):
     assert max(exp2_1.base_attitude_max_rad) <= STUDY_ATTITUDE_RAD / 2
+
+
+@pytest.fixture(scope="module")
+def exp2_1_fusion():
+    return run_scenario("exp2_1", seed=1, estimator="range_fusion")
+
+
+def test_exp2_1_with_range_fusion_captures(exp2_1_fusion):
+    """Controller + range fusion's core (the detector's boxes stood in by the true silhouette):
+    captured in under half the study's time, the base turned less than the study's maximum.
+    Seeds 0-4: 8.9-10.8 s; 0.21-0.25 rad in four, 0.34 in one (its cube attitude estimate made
+    another 16° face plan score best, predicted 0.325 rad); the whole graph: 9.1 s, 0.22 rad."""
+    r = exp2_1_fusion
+    assert r.captured and r.final_phase == "DONE", r.reason
+    assert r.time_to_capture_s <= STUDY_TIME_S / 2
+    assert r.collisions == 0 and r.capture_attempts == 1
+    assert max(r.base_attitude_max_rad) < STUDY_ATTITUDE_RAD
 
 
 def test_exp2_1_retraction_adds_no_attitude(exp2_1):
