@@ -23,14 +23,17 @@ MIN_DEPTH_M = 1e-3
 
 
 def box_edges(centre: np.ndarray, rotations: np.ndarray, half_edge: float, cam_p: np.ndarray,
-              cam_r: np.ndarray, fx: float, fy: float, cx: float, cy: float, rotation_jacobian: bool = False
-              ) -> Tuple[np.ndarray, ...]:
+              cam_r: np.ndarray, fx: float, fy: float, cx: float, cy: float, rotation_jacobian: bool = False,
+              extreme_across: bool = False) -> Tuple[np.ndarray, ...]:
     """The image box of the cube's silhouette per hypothesis.
 
     Returns ``edges`` (N, 4) = u_min, v_min, u_max, v_max (px), ``jacobian`` (N, 4, 3) of the
     edges w.r.t. the centre in ``world`` (px/m), and ``valid`` (N,) — False when a corner is not in
     front of the camera (the box is then undefined); with ``rotation_jacobian`` also (N, 4, 3) of
-    the edges w.r.t. δθ (px/rad): a corner at offset r from the centre moves by δθ × r.
+    the edges w.r.t. δθ (px/rad): a corner at offset r from the centre moves by δθ × r; with
+    ``extreme_across`` last (N, 4) the other coordinate of the corner that makes each edge (v of
+    the u_min and u_max corners, u of the v_min and v_max corners, px): where that corner lies
+    outside the image, the edge of the silhouette clipped to the image is not this one.
     """
     centre = np.reshape(centre, (-1, 1, 3))  # one centre, or one per hypothesis
     offsets = np.einsum("nij,kj->nki", rotations, half_edge * CORNER_SIGNS)          # (N, 8, 3)
@@ -49,10 +52,13 @@ def box_edges(centre: np.ndarray, rotations: np.ndarray, half_edge: float, cam_p
     i_vmin, i_vmax = np.argmin(v, axis=1), np.argmax(v, axis=1)
     edges = np.stack([u[rows, i_umin], v[rows, i_vmin], u[rows, i_umax], v[rows, i_vmax]], axis=1)
     jac = np.stack([ju[rows, i_umin], jv[rows, i_vmin], ju[rows, i_umax], jv[rows, i_vmax]], axis=1)
-    if not rotation_jacobian:
-        return edges, jac, valid
-    r = np.stack([offsets[rows, i_umin], offsets[rows, i_vmin], offsets[rows, i_umax], offsets[rows, i_vmax]], axis=1)
-    return edges, jac, valid, np.cross(r, jac)  # d(J·(δθ × r)) = δθ · (r × J)
+    out = (edges, jac, valid)
+    if rotation_jacobian:
+        r = np.stack([offsets[rows, i_umin], offsets[rows, i_vmin], offsets[rows, i_umax], offsets[rows, i_vmax]], axis=1)
+        out += (np.cross(r, jac),)  # d(J·(δθ × r)) = δθ · (r × J)
+    if extreme_across:
+        out += (np.stack([v[rows, i_umin], u[rows, i_vmin], v[rows, i_umax], u[rows, i_vmax]], axis=1),)
+    return out
 
 
 def ray_hits(centre: np.ndarray, rotations: np.ndarray, half_edge: float, origin: np.ndarray,

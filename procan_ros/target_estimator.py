@@ -24,7 +24,9 @@ resample with a small rotation jitter keeps the cloud alive; the jitter is seede
 stamp, so re-filtering the same measurements gives bit-identical results.
 
 Measurements (:class:`Observation`): a detection box (edges touching the image border are
-dropped), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
+dropped, and so are a cut box's edges that the border made: the box is the extent of the
+silhouette clipped to the image, so an edge inside the image is the silhouette's own only where
+the corner that makes it lies inside too), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
 else clutter; +inf: no return; NaN: a dropout, no information), or both. Modes: ``use_size``
 (all box edges: bearing and apparent size) and ``use_laser``; without ``use_size`` only the box
 centre is used (bearing). Outliers (a false-positive box) fail a χ² gate on the best hypothesis.
@@ -55,6 +57,7 @@ SILHOUETTE_STD = EDGE_M * (math.sqrt(3) - 1) / math.sqrt(12)  # uniform over tha
 HALF_DEPTH_MEAN = EDGE_M * (0.5 + math.sqrt(3) / 2) / 2     # face to centre along the ray
 HALF_DEPTH_STD = EDGE_M * (math.sqrt(3) / 2 - 0.5) / math.sqrt(12)
 CHI2_3DOF_GATE = 16.27  # 99.9 %
+CLIPPED_EDGE_AGREEMENT = 0.9  # weight of the hypotheses that must put a cut box's inside edge on a corner inside the image
 STATE = 9  # per hypothesis: centre, orientation correction (the measured part, first), velocity
 C, TH, V = slice(0, 3), slice(3, 6), slice(6, 9)
 MEASURED = slice(0, 6)
@@ -542,6 +545,16 @@ class TargetTracker:
         inside = np.abs(z - limit) > mdl.border_margin + 0.5
         inside[:2] &= z[:2] > mdl.border_margin - 0.5
         inside[2:] &= z[2:] < limit[2:] - mdl.border_margin
+        if not inside.all():
+            # a box cut by the border is the extent of the silhouette clipped to the image: an edge
+            # inside the image is the silhouette's own only where the corner that makes it lies
+            # inside too; otherwise it is where a slanted side leaves the image (the detector's
+            # box, its labels: procan_ros/detection/scene.py). Kept when the hypotheses agree.
+            *_, across = box_edges(st.xs[:, C], st.rotations, 0.5 * self.edge_m, obs.camera[0], obs.camera[1],
+                                   k.fx, k.fy, k.cx, k.cy, extreme_across=True)
+            span = np.array([k.height, k.width, k.height, k.width]) - 1.0
+            own = (across > mdl.border_margin) & (across < span - mdl.border_margin)
+            inside &= np.exp(st.log_w) @ own >= CLIPPED_EDGE_AGREEMENT
         if mdl.use_size:
             a = np.eye(4)[inside]
         elif inside.all():

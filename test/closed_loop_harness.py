@@ -49,11 +49,16 @@ _REACH_CACHE: Dict[float, ReachBound] = {}
 class RangeFusionEstimate:
     """``estimate_fn`` for :func:`run_scenario`: range fusion's core on ground-truth boxes and the
     world's laser (module docstring). ``pixel_std``: edge noise (px) of the boxes, also the
-    tracker's model."""
+    tracker's model. ``detector``: boxes from the shipped detector on the rendered camera image
+    instead (its best box scoring >= 0.25, as range_fusion takes it; ~4× the wall time)."""
 
-    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0):
+    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False):
         from world_sweep import _true_box  # test-only detector stand-in
         self._box = _true_box
+        self.detector = None
+        if detector:
+            from procan_ros.detection.inference import Detector
+            self.detector = Detector()
         cam = world.camera
         self.k = Intrinsics(cam.k[0, 0], cam.k[1, 1], cam.k[0, 2], cam.k[1, 2], cam.width, cam.height)
         self.tracker = TargetTracker(model=SensorModel(pixel_std=pixel_std), seed=seed)
@@ -73,7 +78,8 @@ class RangeFusionEstimate:
         publish = False
         if t + 1e-9 >= self.next_camera:
             self.next_camera += self.camera_period
-            box = self._box(world, self.k, self.pixel_std, self.rng)
+            box = self._box(world, self.k, self.pixel_std, self.rng) if self.detector is None \
+                else self._detect(world)
             if box is not None:
                 ok = self.tracker.add(Observation(t, self.k, sensor["camera_optical"], Detection(t, *box),
                                                   sensor["laser"]))
@@ -92,6 +98,11 @@ class RangeFusionEstimate:
                                        base_rot.T @ est.covariance @ base_rot, t, True,
                                        Rotation.from_matrix(base_rot.T @ est.orientation).as_quat())
         return self.last
+
+    def _detect(self, world: ZeroGWorld) -> Optional[tuple]:
+        det = self.detector.detect(world.render())
+        det = det[det[:, 4] >= 0.25]
+        return None if not len(det) else tuple(float(v) for v in det[int(np.argmax(det[:, 4]))])
 
 
 @dataclass
@@ -156,10 +167,11 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
                  stop_at_capture: bool = False, estimate_fn=None, trace_every: int = 0,
                  with_orientation: bool = False, estimator: str = "truth") -> RunResult:
     """Run scenario ``name`` closed loop until DONE/ABORT or the time limit (sim s).
-    ``estimator``: "truth" (:func:`ground_truth_estimate`) or "range_fusion"
-    (:class:`RangeFusionEstimate`, ``noise_std`` unused); ``estimate_fn`` overrides both."""
-    if estimator not in ("truth", "range_fusion"):
-        raise ValueError(f"estimator must be 'truth' or 'range_fusion', got {estimator!r}")
+    ``estimator``: "truth" (:func:`ground_truth_estimate`), "range_fusion" or "detector"
+    (:class:`RangeFusionEstimate` on true boxes or the detector's; ``noise_std`` unused);
+    ``estimate_fn`` overrides them."""
+    if estimator not in ("truth", "range_fusion", "detector"):
+        raise ValueError(f"estimator must be 'truth', 'range_fusion' or 'detector', got {estimator!r}")
     wall0 = time.perf_counter()
     robot = load_robot_config()
     servo = load_servo_config()
@@ -172,8 +184,8 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
                                                  cfg.reach, sc.base_mass)
     controller = CaptureController(robot, cfg, sc.base_mass, reach=_REACH_CACHE[sc.base_mass])
     world = ZeroGWorld(sc, robot, servo)
-    if estimate_fn is None and estimator == "range_fusion":
-        estimate_fn = RangeFusionEstimate(world, seed=seed)
+    if estimate_fn is None and estimator != "truth":
+        estimate_fn = RangeFusionEstimate(world, seed=seed, detector=estimator == "detector")
     driver = ServoDriverCore(robot, servo, command_period=period, fixed_period=True)
     rng = np.random.default_rng(seed)
     limit = time_limit if time_limit is not None else sc.time_limit
@@ -263,12 +275,15 @@ def main(argv=None) -> int:
                         help="give the controller the cube's true attitude too (range fusion does not estimate it)")
     parser.add_argument("--range-fusion", action="store_true",
                         help="estimate from range fusion's core on ground-truth boxes and the laser")
+    parser.add_argument("--detector", action="store_true",
+                        help="... on the detector's boxes in the rendered images")
     parser.add_argument("--trace", type=int, default=0, help="print every Nth cycle")
     args = parser.parse_args(argv)
     for name in args.scenarios:
         res = run_scenario(name, preset=args.preset, noise_std=args.noise, time_limit=args.time_limit,
                            trace_every=args.trace, with_orientation=args.orientation,
-                           estimator="range_fusion" if args.range_fusion else "truth")
+                           estimator="detector" if args.detector else
+                           "range_fusion" if args.range_fusion else "truth")
         print(res.line(), flush=True)
         if args.phases:
             for t, phase, reason in res.phases:

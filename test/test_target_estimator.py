@@ -7,8 +7,11 @@ import pytest
 
 from scipy.spatial.transform import Rotation
 
+import cv2
+
 from procan_ros.cube_geometry import box_edges, ray_hits
-from procan_ros.target_estimator import (Detection, Intrinsics, Observation,
+from procan_ros.detection.scene import clip_polygon
+from procan_ros.target_estimator import (Detection, Intrinsics, Observation, SensorModel,
                                          TargetTracker, centre_measurement)
 
 K = Intrinsics(489.4, 489.4, 426.5, 240.0, 853, 480)
@@ -278,3 +281,48 @@ def test_laser_on_the_cube_keeps_the_track_when_the_detector_loses_it(keeps):
     assert tracker.tracking(t_end) == keeps
     if keeps:
         assert np.linalg.norm(tracker.published().position - data[-1][1]) < 0.005
+
+
+def clipped_box(rng, t, centre, cube_rot, cam_p, cam_r, pixel_std=1.0):
+    """The box of the cube's silhouette clipped to the image (the detector's labels, scene.py):
+    edge noise only off the border. Also how far each edge lies from the unclipped silhouette's."""
+    pts = (cam_r.T @ ((cube_rot @ CORNERS.T).T + centre - cam_p).T).T
+    uv = np.array([K.project(p) for p in pts])
+    hull = cv2.convexHull(uv.astype(np.float32))[:, 0, :].astype(float)
+    clipped = clip_polygon(hull, -0.5, -0.5, K.width - 0.5, K.height - 0.5)
+    e = np.r_[clipped.min(axis=0), clipped.max(axis=0)]
+    lo, hi = np.full(4, -0.5), np.array([K.width - 0.5, K.height - 0.5] * 2)
+    on_border = (e <= lo + 1e-6) | (e >= hi - 1e-6)
+    noisy = np.clip(np.where(on_border, e, e + rng.normal(0, pixel_std, 4)), lo, hi)
+    return Detection(t, *noisy), e - np.r_[uv.min(axis=0), uv.max(axis=0)]
+
+
+def test_an_edge_made_by_the_image_border_is_not_taken_for_the_silhouette():
+    """Views with the cube's lower part below the image: the box's left edge is where a slanted
+    side of the silhouette leaves the image, 20-23 px inside the silhouette's own left corner.
+    Taken as the silhouette's edge (as before), the track restarted on such boxes and ended
+    1.7 cm off with a NEES of 267; the edges whose corner lies outside the image are dropped."""
+    rng = np.random.default_rng(0)
+    centre = np.array([0.3, 0.0, 0.4])
+    tracker = TargetTracker(model=SensorModel(pixel_std=1.0))
+    pitch = np.array([[1, 0, 0], [0, math.cos(0.45), -math.sin(0.45)], [0, math.sin(0.45), math.cos(0.45)]])
+    shifts = []
+    for i in range(45):
+        t = i / 15
+        ang = 0.25 * math.sin(0.6 * t)
+        cam_p = centre + 0.3 * np.array([-math.cos(ang), math.sin(ang), -0.3])
+        if i < 15:   # whole views (and the laser) first
+            det, cam, las, reading = synth(rng, t, centre, SWEEP_CUBE_ROT, cam_p)
+            tracker.add(Observation(t, K, cam, det, las, reading))
+            continue
+        cam_r = look_at(cam_p, centre) @ pitch     # the view turned up: the cube low in the image
+        det, shift = clipped_box(rng, t, centre, SWEEP_CUBE_ROT, cam_p, cam_r)
+        shifts.append(shift)
+        tracker.add(Observation(t, K, (cam_p, cam_r), det))
+    shifts = np.array(shifts)
+    assert np.all(shifts[:, 0] > 15) and np.all(np.abs(shifts[:, 1:3]) < 1)   # u_min made by the clip
+    st = tracker.estimate()
+    assert st is not None
+    e = st.x[:3] - centre
+    assert np.linalg.norm(e) < 0.015
+    assert e @ np.linalg.solve(st.p[:3, :3], e) < 16.3

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional
 
+import cv2
 import numpy as np
 import pybullet
 from scipy.spatial.transform import Rotation
@@ -28,7 +29,8 @@ if str(ROOT) not in sys.path:
 
 from procan_ros import dynamics  # noqa: E402
 from procan_ros.controller_config import load_controller_config  # noqa: E402
-from procan_ros.cube_geometry import box_edges  # noqa: E402
+from procan_ros.cube_geometry import CORNER_SIGNS, box_edges  # noqa: E402
+from procan_ros.detection.scene import clip_polygon  # noqa: E402
 from procan_ros.rmrc import solve_ik  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
@@ -200,8 +202,18 @@ def _true_box(world: ZeroGWorld, k: Intrinsics, pixel_std: float, rng) -> Option
     e, _, valid = box_edges(pos, rot[None], 0.5 * EDGE_M, cam_p, cam_r, k.fx, k.fy, k.cx, k.cy)
     if not valid[0]:
         return None
-    e = e[0] + rng.normal(0.0, pixel_std, 4)
-    e = np.clip(e, [-0.5, -0.5, -0.5, -0.5], [k.width - 0.5, k.height - 0.5, k.width - 0.5, k.height - 0.5])
+    corners = (pos + 0.5 * EDGE_M * CORNER_SIGNS @ rot.T - cam_p) @ cam_r
+    uv = np.column_stack([k.fx * corners[:, 0] / corners[:, 2] + k.cx, k.fy * corners[:, 1] / corners[:, 2] + k.cy])
+    hull = cv2.convexHull(uv.astype(np.float32))[:, 0, :].astype(float)
+    clipped = clip_polygon(hull, -0.5, -0.5, k.width - 0.5, k.height - 0.5)
+    if len(clipped) < 3:
+        return None
+    # the box of the silhouette clipped to the image, as the detector's labels (scene.py); edge
+    # noise only off the border (the detector puts a cut edge on the border)
+    e = np.r_[clipped.min(axis=0), clipped.max(axis=0)]
+    lo, hi = np.full(4, -0.5), np.array([k.width - 0.5, k.height - 0.5] * 2)
+    on_border = (e <= lo + 1e-6) | (e >= hi - 1e-6)
+    e = np.clip(np.where(on_border, e, e + rng.normal(0.0, pixel_std, 4)), lo, hi)
     if e[2] - e[0] < 4 or e[3] - e[1] < 4:
         return None
     return tuple(e) + (1.0,)
