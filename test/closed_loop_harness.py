@@ -11,8 +11,18 @@ transformed into ``base_link`` (odometry pose), with optional Gaussian noise, re
 the centre projects into the camera image in front of the lens (so SCAN has to find it) and
 ``tracking`` as long as it is seen. The camera is never rendered (render() is the slow part).
 
+``estimator="range_fusion"`` (``--range-fusion``, :class:`RangeFusionEstimate`): the estimate
+comes instead from range fusion's core (:class:`procan_ros.target_estimator.TargetTracker`, the
+node's defaults) fed with the CubeSat's true silhouette box clipped to the image (+ edge noise:
+the detector's stand-in, ``test/world_sweep.py``) at the camera rate and the laser at its rate,
+with the camera and laser poses from the measured joints and base pose; it passes the last
+published estimate every cycle, as the controller node does. exp2_1: ~13 s wall instead of the
+graph's 60 s; seeds 0-4 captured at 9.3-11.1 s with the base turned 0.22-0.35 rad (the graph:
+9.1-9.3 s, 0.22 rad). ``estimator="detector"``
+(``--detector``): the boxes come from the shipped detector on the rendered images (~26 s wall).
+
 Usage (script): ``.venv/bin/python test/closed_loop_harness.py exp2_1 [exp2 ...] [--preset study]
-[--noise 0.003] [--time-limit 60] [--orientation] [--range-fusion] [--phases]``; prints, per scenario: captured, time to capture, max base
+[--noise 0.003] [--time-limit 60] [--orientation] [--range-fusion | --detector] [--phases]``; prints, per scenario: captured, time to capture, max base
 attitude (rad, per axis α β γ about world X Y Z), max joint speed / ω (ω40 while held), collisions.
 """
 from __future__ import annotations

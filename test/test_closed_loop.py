@@ -50,8 +50,8 @@ def exp2_1_fusion():
 def test_exp2_1_with_range_fusion_captures(exp2_1_fusion):
     """Controller + range fusion's core (the detector's boxes stood in by the true silhouette):
     captured in under half the study's time, the base turned less than the study's maximum.
-    Seeds 0-4: 8.9-10.8 s; 0.21-0.25 rad in four, 0.34 in one (its cube attitude estimate made
-    another 16° face plan score best, predicted 0.325 rad); the whole graph: 9.1 s, 0.22 rad."""
+    Seeds 0-4: 9.3-11.1 s; 0.22-0.24 rad in four, 0.35 in one (its cube attitude estimate made
+    another 16° face plan score best, predicted 0.325 rad); the whole graph: 9.1-9.3 s, 0.22 rad."""
     r = exp2_1_fusion
     assert r.captured and r.final_phase == "DONE", r.reason
     assert r.time_to_capture_s <= STUDY_TIME_S / 2
