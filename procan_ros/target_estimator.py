@@ -57,7 +57,6 @@ SILHOUETTE_STD = EDGE_M * (math.sqrt(3) - 1) / math.sqrt(12)  # uniform over tha
 HALF_DEPTH_MEAN = EDGE_M * (0.5 + math.sqrt(3) / 2) / 2     # face to centre along the ray
 HALF_DEPTH_STD = EDGE_M * (math.sqrt(3) / 2 - 0.5) / math.sqrt(12)
 CHI2_3DOF_GATE = 16.27  # 99.9 %
-CLIPPED_EDGE_AGREEMENT = 0.9  # weight of the hypotheses that must put a cut box's inside edge on a corner inside the image
 STATE = 9  # per hypothesis: centre, orientation correction (the measured part, first), velocity
 C, TH, V = slice(0, 3), slice(3, 6), slice(6, 9)
 MEASURED = slice(0, 6)
@@ -345,6 +344,7 @@ class TargetTracker:
     max_iterations: int = 3          # iterated-EKF steps of a detection update while uncertain
     iterate_above_m: float = 0.005   # ... i.e. while a hypothesis' centre std (weighted RMS) exceeds this (m)
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
+    clipped_edge_agreement: float = 0.9  # weight of the hypotheses that must put a cut box's inside edge on a corner inside the image
     max_gated_in_a_row: int = 10     # this many detections gated out in a row (and no laser reading on the cube between): restart
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     orientation_floor_rad: float = 0.02  # the same for the orientation (std, rad)
@@ -554,7 +554,7 @@ class TargetTracker:
                                    k.fx, k.fy, k.cx, k.cy, extreme_across=True)
             span = np.array([k.height, k.width, k.height, k.width]) - 1.0
             own = (across > mdl.border_margin) & (across < span - mdl.border_margin)
-            inside &= np.exp(st.log_w) @ own >= CLIPPED_EDGE_AGREEMENT
+            inside &= np.exp(st.log_w) @ own >= self.clipped_edge_agreement
         if mdl.use_size:
             a = np.eye(4)[inside]
         elif inside.all():

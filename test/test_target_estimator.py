@@ -297,32 +297,39 @@ def clipped_box(rng, t, centre, cube_rot, cam_p, cam_r, pixel_std=1.0):
     return Detection(t, *noisy), e - np.r_[uv.min(axis=0), uv.max(axis=0)]
 
 
-def test_an_edge_made_by_the_image_border_is_not_taken_for_the_silhouette():
-    """Views with the cube's lower part below the image: the box's left edge is where a slanted
-    side of the silhouette leaves the image, 20-23 px inside the silhouette's own left corner.
-    Taken as the silhouette's edge (as before), the track restarted on such boxes and ended
-    1.7 cm off with a NEES of 267; the edges whose corner lies outside the image are dropped."""
+def _views_with_the_cube_low_in_the_image(agreement):
+    """Whole views (and the laser), then 30 views turned up so the cube's lower part is below the
+    image. Returns the estimate's error (m), its NEES and the cut boxes' edge shifts (px)."""
     rng = np.random.default_rng(0)
     centre = np.array([0.3, 0.0, 0.4])
-    tracker = TargetTracker(model=SensorModel(pixel_std=1.0))
+    tracker = TargetTracker(model=SensorModel(pixel_std=1.0), clipped_edge_agreement=agreement)
     pitch = np.array([[1, 0, 0], [0, math.cos(0.45), -math.sin(0.45)], [0, math.sin(0.45), math.cos(0.45)]])
     shifts = []
     for i in range(45):
         t = i / 15
         ang = 0.25 * math.sin(0.6 * t)
         cam_p = centre + 0.3 * np.array([-math.cos(ang), math.sin(ang), -0.3])
-        if i < 15:   # whole views (and the laser) first
+        if i < 15:
             det, cam, las, reading = synth(rng, t, centre, SWEEP_CUBE_ROT, cam_p)
             tracker.add(Observation(t, K, cam, det, las, reading))
             continue
-        cam_r = look_at(cam_p, centre) @ pitch     # the view turned up: the cube low in the image
+        cam_r = look_at(cam_p, centre) @ pitch
         det, shift = clipped_box(rng, t, centre, SWEEP_CUBE_ROT, cam_p, cam_r)
         shifts.append(shift)
         tracker.add(Observation(t, K, (cam_p, cam_r), det))
-    shifts = np.array(shifts)
-    assert np.all(shifts[:, 0] > 15) and np.all(np.abs(shifts[:, 1:3]) < 1)   # u_min made by the clip
     st = tracker.estimate()
-    assert st is not None
     e = st.x[:3] - centre
-    assert np.linalg.norm(e) < 0.015
-    assert e @ np.linalg.solve(st.p[:3, :3], e) < 16.3
+    return float(np.linalg.norm(e)), float(e @ np.linalg.solve(st.p[:3, :3], e)), np.array(shifts)
+
+
+def test_an_edge_made_by_the_image_border_is_not_taken_for_the_silhouette():
+    """In those views the box's left edge is where a slanted side of the silhouette leaves the
+    image, 20-23 px inside the silhouette's own left corner. Taken for the silhouette's edge
+    (clipped_edge_agreement -1: every edge inside the image kept, the old model) the track
+    restarted on such boxes and ended 1.7 cm off with a NEES of 267; the edges whose corner lies
+    outside the image are dropped and the estimate stays honest."""
+    err, nees, shifts = _views_with_the_cube_low_in_the_image(0.9)
+    assert np.all(shifts[:, 0] > 15) and np.all(np.abs(shifts[:, 1:3]) < 1)   # u_min made by the clip
+    assert err < 0.015 and nees < 16.3
+    _, nees_old, _ = _views_with_the_cube_low_in_the_image(-1.0)
+    assert nees_old > 16.3
