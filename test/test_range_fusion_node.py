@@ -1,5 +1,6 @@
 """The ``range_fusion`` node on a synthetic stream: a cube seen by the arm's camera while joint 1
-sweeps, with a moved base; estimates in base_link match the truth; bad input is counted."""
+sweeps, with a moved base; estimates in base_link match the truth; bad input is counted; while
+``/tool/captured`` is true nothing is published (HELD), and the track starts again after it."""
 import math
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, PointField, Range
-from std_msgs.msg import Header
+from std_msgs.msg import Bool, Header
 
 from procan_ros.cube_geometry import box_edges, ray_hits
 from procan_ros.detection_msg import boxes_to_msg
@@ -30,11 +31,11 @@ BASE_Q = np.array([0.0, 0.0, math.sin(YAW / 2), math.cos(YAW / 2)])
 JOINTS = np.array([0.0, 0.9, 1.2, 0.0, 0.6, 0.0])
 
 
-def scene():
+def scene(n=120):
     """Camera pose per step, the cube centre 0.3 m in front of the first camera pose."""
     poses = SensorPoses()
     steps = []
-    for k in range(120):
+    for k in range(n):
         t = 0.02 * k
         q = JOINTS + np.array([0.15 * math.sin(1.5 * t), 0.05 * math.sin(t), 0, 0, 0, 0])
         poses.add_joints(t, q)
@@ -69,11 +70,12 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
         ("info", CameraInfo, "/camera/camera_info", qos_profile_sensor_data),
         ("laser", Range, "/laser/range", qos_profile_sensor_data),
         ("joints", JointState, "/joint_states", RELIABLE),
-        ("odom", Odometry, "/base/odom", RELIABLE))}
+        ("odom", Odometry, "/base/odom", RELIABLE),
+        ("captured", Bool, "/tool/captured", LATCHED))}
     cam_model = CameraModel.from_diagonal_fov(853, 480, 90.0)
     fx, fy, cx, cy = cam_model.k[0, 0], cam_model.k[1, 1], cam_model.k[0, 2], cam_model.k[1, 2]
     cube_rot = np.eye(3)
-    steps, centre = scene()
+    steps, centre = scene(200)      # 120 tracked, 40 held, 40 released
 
     def spin(seconds):
         end = time.monotonic() + seconds
@@ -94,7 +96,7 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
         info.k = [float(v) for v in cam_model.k.ravel()]
         pub["info"].publish(info)
         spin(0.3)
-        for i, (t, q, poses) in enumerate(steps):
+        def feed(i, t, q, poses):
             stamp = stamp_from_seconds(t)
             js = JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES), position=[float(v) for v in q])
             if i == 30:
@@ -123,10 +125,28 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
                     r.range = -1.0
                 pub["laser"].publish(r)
             spin(0.03)
+
+        for i in range(120):
+            feed(i, *steps[i])
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not (
                 counts.get("detections_malformed") == "1" and counts.get("laser_out_of_range") == "1"
                 and int(counts.get("estimates_published", 0)) >= 20):
+            spin(0.1)
+        tracked = list(estimates)
+        tracked_status = status[-1].message
+        pub["captured"].publish(Bool(data=True))
+        spin(0.3)
+        for i in range(120, 160):
+            feed(i, *steps[i])
+        spin(1.0)
+        held = (len(estimates) - len(tracked), status[-1].message, int(counts.get("measurements_while_held", 0)))
+        pub["captured"].publish(Bool(data=False))
+        spin(0.3)
+        for i in range(160, 200):
+            feed(i, *steps[i])
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and len(estimates) < len(tracked) + 5:
             spin(0.1)
         assert proc.poll() is None, "range_fusion died"
     finally:
@@ -137,8 +157,11 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     assert counts["laser_dropouts"] == "1" and counts["laser_out_of_range"] == "1", counts
     assert counts["joint_states_rejected"] == "1", counts
     assert int(counts["laser_used"]) > 10, counts
-    assert len(estimates) >= 20
-    last = estimates[-1]
+    assert len(tracked) >= 20
+    assert held[:2] == (0, "HELD") and held[2] >= 20, held        # nothing published while held
+    assert len(estimates) >= len(tracked) + 5                      # a new track after the release
+    assert status[-1].message == "TRACKING"
+    last = tracked[-1]
     assert last.header.frame_id == "base_link"
     r_b = np.array([[math.cos(YAW), -math.sin(YAW), 0], [math.sin(YAW), math.cos(YAW), 0], [0, 0, 1]])
     truth_b = r_b.T @ (centre - BASE_P)
@@ -147,7 +170,7 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     cov = np.array(last.pose.covariance).reshape(6, 6)[:3, :3]
     assert np.linalg.norm(err) < 0.005, err
     assert err @ np.linalg.solve(cov, err) < 16.3  # inside the 99.9 % ellipsoid
-    assert status[-1].message == "TRACKING"
+    assert tracked_status == "TRACKING"
     o = last.pose.pose.orientation  # the cube is axis-aligned in world: base_link sees it yawed by -YAW
     q_b = np.array([o.x, o.y, o.z, o.w])
     from scipy.spatial.transform import Rotation

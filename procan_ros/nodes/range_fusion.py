@@ -1,7 +1,7 @@
 """``range_fusion`` node: detections + camera info + laser + robot state → tracked target centre.
 
 Subscribes ``/detector/detections`` (PointCloud2 table, :mod:`procan_ros.detection_msg`),
-``/camera/camera_info``, ``/laser/range`` (sensor-data QoS), ``/joint_states`` and ``/base/odom``
+``/camera/camera_info``, ``/laser/range`` (sensor-data QoS), ``/tool/captured``, ``/joint_states`` and ``/base/odom``
 (the camera and laser poses at each measurement's stamp: :mod:`procan_ros.sensor_poses`).
 Publishes ``/target/estimate`` (geometry_msgs/PoseWithCovarianceStamped, frame ``base_link`` at the
 measurement's stamp, after each accepted detection and each laser reading the filter explains by
@@ -9,7 +9,8 @@ the cube — close in, the cube overfills the image and only the laser sees it; 
 orientation = the cube's attitude, one of its 24 symmetric equivalents (the one nearest the
 filter's best hypothesis), with its covariance in rad² about the frame's axes — large while
 the attitude is still ambiguous), ``/target/estimate_world`` (the same in ``world``), ``/target/status`` (diagnostic_msgs/DiagnosticStatus: message TRACKING / LOST /
-NO_TRACK, values ``stamp`` (last sighting), ``image_stamp`` / ``laser_stamp`` (newest camera frame /
+NO_TRACK / HELD — while ``/tool/captured`` is true the CubeSat is in the cage: the filter is not
+fed, nothing is published, and the track starts again after a release —, values ``stamp`` (last sighting), ``image_stamp`` / ``laser_stamp`` (newest camera frame /
 laser reading done with: lock-step runs wait for them), ``laser_on_target``, ``orientation_ess``;
 transient-local, after every measurement and at 2 Hz) and ``/diagnostics``. The filter is :class:`procan_ros.target_estimator.TargetTracker`.
 
@@ -35,7 +36,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, Range
-from std_msgs.msg import Header
+from std_msgs.msg import Bool, Header
 
 from procan_ros.detection_msg import msg_to_boxes
 from procan_ros.nodes.node_runtime import (ParameterError, declare, positive, probability, run,
@@ -89,7 +90,8 @@ class RangeFusionNode(Node):
         self.counts = {k: 0 for k in ("detections", "no_detection", "detections_before_camera_info",
                                       "detections_malformed", "laser_readings", "laser_dropouts",
                                       "laser_out_of_range", "joint_states_rejected", "odom_rejected",
-                                      "stale_state", "estimates_published")}
+                                      "stale_state", "estimates_published", "measurements_while_held")}
+        self.held = False   # /tool/captured: the CubeSat is in the cage, nothing to track
         self.latency_s: List[float] = []
         self._last_warn = {}
         self._status_key = None
@@ -100,6 +102,7 @@ class RangeFusionNode(Node):
         self.create_subscription(PointCloud2, "/detector/detections", self._on_detections, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, qos_profile_sensor_data)
         self.create_subscription(Range, "/laser/range", self._on_range, qos_profile_sensor_data)
+        self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
         # deep queues: a slow filter update must not lose robot state (a gap makes measurements stale)
         state_qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(JointState, "/joint_states", self._on_joints, state_qos)
@@ -154,6 +157,16 @@ class RangeFusionNode(Node):
         self.image_stamp = max(self.image_stamp, image_stamp)
         self.laser_stamp = max(self.laser_stamp, laser_stamp)
         self._publish_status()
+
+    def _on_captured(self, msg: Bool) -> None:
+        """While the CubeSat is held the filter is not fed (its views from inside the cage fit no
+        free cube: 3-8 cm off with 76-93 % beyond 3σ in exp3's retraction) and nothing is
+        published; when it is released the track starts again from the next detection."""
+        held = bool(msg.data)
+        if held != self.held:
+            self.tracker.reset()
+            self.held = held
+            self._publish_status()
 
     def _on_range(self, msg: Range) -> None:
         self.counts["laser_readings"] += 1
@@ -218,17 +231,20 @@ class RangeFusionNode(Node):
         if self.intrinsics is None:
             return
         cam, las = poses["camera_optical"], poses["laser"]
-        if kind == "detection":
+        if self.held:
+            self.counts["measurements_while_held"] += 1
+        elif kind == "detection":
             obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las)
         else:
             obs = Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
-        accepted = self.tracker.add(obs)
-        info = self.tracker.last_info
-        on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
-        if accepted and (kind == "detection" or on_cube) and self.tracker.tracking(t):
-            self._publish_estimate(t)
-            self.latency_s.append(time.monotonic() - received)
-            del self.latency_s[:-200]
+        if not self.held:
+            accepted = self.tracker.add(obs)
+            info = self.tracker.last_info
+            on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
+            if accepted and (kind == "detection" or on_cube) and self.tracker.tracking(t):
+                self._publish_estimate(t)
+                self.latency_s.append(time.monotonic() - received)
+                del self.latency_s[:-200]
         if kind == "detection":
             self.image_stamp = max(self.image_stamp, t)
         else:
@@ -267,6 +283,8 @@ class RangeFusionNode(Node):
 
     def track_status(self) -> str:
         tr = self.tracker
+        if self.held:
+            return "HELD"
         if tr.state is None:
             return "NO_TRACK"
         return "TRACKING" if tr.tracking(self.poses.newest() or tr.state.stamp) else "LOST"
