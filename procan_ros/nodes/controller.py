@@ -3,7 +3,7 @@
 Subscribes ``/joint_states`` and ``/base/odom`` (one control cycle per world period: the step runs
 when both of a stamp have arrived), ``/target/estimate`` (PoseWithCovarianceStamped in
 ``base_link``, from ``range_fusion``), ``/target/status`` (DiagnosticStatus: TRACKING / LOST /
-NO_TRACK), ``/tool/captured``. Publishes ``/controller/commands`` (Float64MultiArray, j1..j6 rad/s,
+NO_TRACK / HELD), ``/tool/captured``. Publishes ``/controller/commands`` (Float64MultiArray, j1..j6 rad/s,
 one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change),
 ``/controller/phase`` (String, transient-local, on change) and ``/diagnostics`` (status
 ``controller``: phase, reason, the reach bound of the scenario and the target's margin).
