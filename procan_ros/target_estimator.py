@@ -545,13 +545,16 @@ class TargetTracker:
         inside = np.abs(z - limit) > mdl.border_margin + 0.5
         inside[:2] &= z[:2] > mdl.border_margin - 0.5
         inside[2:] &= z[2:] < limit[2:] - mdl.border_margin
+        # the predicted boxes at the prior: the first linearisation below, and for a cut box
+        # where each edge's corner lies
+        *prior_box, across = box_edges(st.xs[:, C], st.rotations, 0.5 * self.edge_m, obs.camera[0],
+                                       obs.camera[1], k.fx, k.fy, k.cx, k.cy, rotation_jacobian=True,
+                                       extreme_across=True)
         if not inside.all():
             # a box cut by the border is the extent of the silhouette clipped to the image: an edge
             # inside the image is the silhouette's own only where the corner that makes it lies
             # inside too; otherwise it is where a slanted side leaves the image (the detector's
             # box, its labels: procan_ros/detection/scene.py). Kept when the hypotheses agree.
-            *_, across = box_edges(st.xs[:, C], st.rotations, 0.5 * self.edge_m, obs.camera[0], obs.camera[1],
-                                   k.fx, k.fy, k.cx, k.cy, extreme_across=True)
             span = np.array([k.height, k.width, k.height, k.width]) - 1.0
             own = (across > mdl.border_margin) & (across < span - mdl.border_margin)
             inside &= np.exp(st.log_w) @ own >= self.clipped_edge_agreement
@@ -570,10 +573,13 @@ class TargetTracker:
         refine = self.orientation_std_rad > 0
         x_lin, rot_lin = st.xs, st.rotations
         for i in range(iterations):
-            if refine and i > 0:
-                rot_lin = _rotate(x_lin[:, TH], st.rotations)
-            edges, jac, valid, jac_r = box_edges(x_lin[:, C], rot_lin, 0.5 * self.edge_m, obs.camera[0],
-                                                 obs.camera[1], k.fx, k.fy, k.cx, k.cy, rotation_jacobian=True)
+            if i == 0:
+                edges, jac, valid, jac_r = prior_box
+            else:
+                if refine:
+                    rot_lin = _rotate(x_lin[:, TH], st.rotations)
+                edges, jac, valid, jac_r = box_edges(x_lin[:, C], rot_lin, 0.5 * self.edge_m, obs.camera[0],
+                                                     obs.camera[1], k.fx, k.fy, k.cx, k.cy, rotation_jacobian=True)
             h = edges @ a.T + np.einsum("nmi,ni->nm", a @ jac, st.xs[:, C] - x_lin[:, C])
             if refine:
                 h = h + np.einsum("nmi,ni->nm", a @ jac_r, st.xs[:, TH] - x_lin[:, TH])

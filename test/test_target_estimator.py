@@ -7,12 +7,10 @@ import pytest
 
 from scipy.spatial.transform import Rotation
 
-import cv2
-
 from procan_ros.cube_geometry import box_edges, ray_hits
-from procan_ros.detection.scene import clip_polygon
 from procan_ros.target_estimator import (Detection, Intrinsics, Observation, SensorModel,
                                          TargetTracker, centre_measurement)
+from world_sweep import clipped_box_with_noise
 
 K = Intrinsics(489.4, 489.4, 426.5, 240.0, 853, 480)
 CORNERS = np.array(list(itertools.product((-0.05, 0.05), repeat=3)))
@@ -288,13 +286,8 @@ def clipped_box(rng, t, centre, cube_rot, cam_p, cam_r, pixel_std=1.0):
     edge noise only off the border. Also how far each edge lies from the unclipped silhouette's."""
     pts = (cam_r.T @ ((cube_rot @ CORNERS.T).T + centre - cam_p).T).T
     uv = np.array([K.project(p) for p in pts])
-    hull = cv2.convexHull(uv.astype(np.float32))[:, 0, :].astype(float)
-    clipped = clip_polygon(hull, -0.5, -0.5, K.width - 0.5, K.height - 0.5)
-    e = np.r_[clipped.min(axis=0), clipped.max(axis=0)]
-    lo, hi = np.full(4, -0.5), np.array([K.width - 0.5, K.height - 0.5] * 2)
-    on_border = (e <= lo + 1e-6) | (e >= hi - 1e-6)
-    noisy = np.clip(np.where(on_border, e, e + rng.normal(0, pixel_std, 4)), lo, hi)
-    return Detection(t, *noisy), e - np.r_[uv.min(axis=0), uv.max(axis=0)]
+    noisy, exact = clipped_box_with_noise(uv, K.width, K.height, pixel_std, rng)
+    return Detection(t, *noisy), exact - np.r_[uv.min(axis=0), uv.max(axis=0)]
 
 
 def _views_with_the_cube_low_in_the_image(agreement):

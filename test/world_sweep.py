@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional
 
-import cv2
 import numpy as np
 import pybullet
 from scipy.spatial.transform import Rotation
@@ -29,8 +28,8 @@ if str(ROOT) not in sys.path:
 
 from procan_ros import dynamics  # noqa: E402
 from procan_ros.controller_config import load_controller_config  # noqa: E402
-from procan_ros.cube_geometry import CORNER_SIGNS, box_edges  # noqa: E402
-from procan_ros.detection.scene import clip_polygon  # noqa: E402
+from procan_ros.cube_geometry import CORNER_SIGNS, MIN_DEPTH_M  # noqa: E402
+from procan_ros.detection.scene import silhouette_in_image  # noqa: E402
 from procan_ros.rmrc import solve_ik  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
@@ -193,27 +192,34 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 18.0, pixel_std: float
         world.close()
 
 
+def clipped_box_with_noise(uv: np.ndarray, width: int, height: int, pixel_std: float, rng):
+    """The detector's stand-in box of projected corners ``uv`` (px): the box of the silhouette
+    clipped to the image, as the detector's labels (``silhouette_in_image``), with Gaussian edge
+    noise only off the border (the detector puts a cut edge on the border). Returns (noisy
+    edges, exact edges) or None when the clipped silhouette is empty."""
+    _, clipped = silhouette_in_image(uv, width, height)
+    if len(clipped) < 3:
+        return None
+    exact = np.r_[clipped.min(axis=0), clipped.max(axis=0)]
+    lo, hi = np.full(4, -0.5), np.array([width - 0.5, height - 0.5] * 2)
+    on_border = (exact <= lo + 1e-6) | (exact >= hi - 1e-6)
+    return np.clip(np.where(on_border, exact, exact + rng.normal(0.0, pixel_std, 4)), lo, hi), exact
+
+
 def _true_box(world: ZeroGWorld, k: Intrinsics, pixel_std: float, rng) -> Optional[tuple]:
-    """The CubeSat's projected silhouette box (+ edge noise), None when it is not fully in front
-    of the camera or not in the image at all; edges are clipped to the image."""
+    """The CubeSat's silhouette box (:func:`clipped_box_with_noise`), None when a corner is not in
+    front of the camera or the cube is not in the image."""
     pos, quat = world.target_pose()
     rot = np.array(pybullet.getMatrixFromQuaternion(quat)).reshape(3, 3)
     cam_p, cam_r = world.camera_pose()
-    e, _, valid = box_edges(pos, rot[None], 0.5 * EDGE_M, cam_p, cam_r, k.fx, k.fy, k.cx, k.cy)
-    if not valid[0]:
-        return None
     corners = (pos + 0.5 * EDGE_M * CORNER_SIGNS @ rot.T - cam_p) @ cam_r
-    uv = np.column_stack([k.fx * corners[:, 0] / corners[:, 2] + k.cx, k.fy * corners[:, 1] / corners[:, 2] + k.cy])
-    hull = cv2.convexHull(uv.astype(np.float32))[:, 0, :].astype(float)
-    clipped = clip_polygon(hull, -0.5, -0.5, k.width - 0.5, k.height - 0.5)
-    if len(clipped) < 3:
+    if np.any(corners[:, 2] <= MIN_DEPTH_M):
         return None
-    # the box of the silhouette clipped to the image, as the detector's labels (scene.py); edge
-    # noise only off the border (the detector puts a cut edge on the border)
-    e = np.r_[clipped.min(axis=0), clipped.max(axis=0)]
-    lo, hi = np.full(4, -0.5), np.array([k.width - 0.5, k.height - 0.5] * 2)
-    on_border = (e <= lo + 1e-6) | (e >= hi - 1e-6)
-    e = np.clip(np.where(on_border, e, e + rng.normal(0.0, pixel_std, 4)), lo, hi)
+    uv = np.column_stack([k.fx * corners[:, 0] / corners[:, 2] + k.cx, k.fy * corners[:, 1] / corners[:, 2] + k.cy])
+    box = clipped_box_with_noise(uv, k.width, k.height, pixel_std, rng)
+    if box is None:
+        return None
+    e = box[0]
     if e[2] - e[0] < 4 or e[3] - e[1] < 4:
         return None
     return tuple(e) + (1.0,)

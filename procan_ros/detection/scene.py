@@ -21,7 +21,7 @@ import os
 import shutil
 import tempfile
 from dataclasses import dataclass
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -42,6 +42,14 @@ def _camera_settings() -> dict:
     import yaml
 
     return yaml.safe_load(config_path("world.yaml").read_text())["camera"]
+
+
+def silhouette_in_image(uv: np.ndarray, width: int, height: int) -> Tuple[np.ndarray, np.ndarray]:
+    """(convex hull (N, 2), that hull clipped to the image [-0.5, width - 0.5] × [-0.5, height -
+    0.5]) of projected points ``uv`` (px). The box of the clipped hull is the ground-truth box
+    (:meth:`CubeSatScene.ground_truth_box`); it may have fewer than 3 vertices."""
+    hull = cv2.convexHull(np.asarray(uv, np.float32)).reshape(-1, 2).astype(np.float64)
+    return hull, clip_polygon(hull, -0.5, -0.5, width - 0.5, height - 0.5)
 
 
 def clip_polygon(poly: np.ndarray, u0: float, v0: float, u1: float, v1: float) -> np.ndarray:
@@ -174,10 +182,8 @@ class DetectorScene:
         if np.any(corners[:, 2] <= self.near + 1e-3):
             return None, 0.0, 0.0
         uv = np.array([self.camera.project(p) for p in corners], np.float64)
-        hull = cv2.convexHull(uv.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+        hull, clipped = silhouette_in_image(uv, self.camera.width, self.camera.height)
         area = float(cv2.contourArea(hull.astype(np.float32)))
-        W, H = self.camera.width, self.camera.height
-        clipped = clip_polygon(hull, -0.5, -0.5, W - 0.5, H - 0.5)
         if len(clipped) < 3:
             return None, area, 0.0
         inside = float(cv2.contourArea(clipped.astype(np.float32)))

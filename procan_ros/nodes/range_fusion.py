@@ -233,11 +233,9 @@ class RangeFusionNode(Node):
         cam, las = poses["camera_optical"], poses["laser"]
         if self.held:
             self.counts["measurements_while_held"] += 1
-        elif kind == "detection":
-            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las)
         else:
-            obs = Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
-        if not self.held:
+            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las) if kind == "detection" \
+                else Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
             accepted = self.tracker.add(obs)
             info = self.tracker.last_info
             on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
