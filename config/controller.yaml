@@ -57,11 +57,26 @@ common:
     orientation_max_std_rad: 0.05
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
-  scan:                             # sweep two orthogonal, light wrist joints (j4, j5)
-    joints: [j4, j5]
-    # From `stowed` (tool to +y) the first waypoint swings the view to the front and up.
-    # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage.
-    waypoints: [[0.0, -0.9], [0.0, -0.4], [0.7, -0.6], [0.7, -1.3], [0.0, -1.4], [-0.7, -1.3], [-0.7, -0.6]]
+  scan:
+    # The first scan, from `stowed` (tool to +y, the wrist over the base): joint-space lines
+    # through these waypoints of j2, j3, j4, j5, in order, then again from the first.
+    # 1. The wrist swings the view to the front and up at the stowed fold (exp2_1 and exp3 are
+    #    seen whole at 2.2-2.4 s) and back.
+    # 2. Look-out: the arm rises to j2 3.0, j3 1.4 (the forearm upright, the wrist 0.2 m up behind
+    #    the shoulder), the tool still to +y. The heavy base pitches ~0.28 rad on the way.
+    # 3. The wrist sweeps the front from up there. A target as close as exp5's (0.25 m from the
+    #    stowed camera) is seen whole only from there: at the stowed fold the only whole views of
+    #    it leave the cage 2-3 cm off the cube and every path to them touches it; the old sweep
+    #    went on to the right and hit it at 8.1 s.
+    # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage
+    # in step 1 (at 1.2 s). Measured (benchmarks/scan_coverage.py): see the README.
+    joints: [j2, j3, j4, j5]
+    waypoints: [[2.6, 2.6, 0.0, -0.9], [2.6, 2.6, 1.5708, 0.0],
+                [3.0, 1.4, 2.5, 2.2], [3.0, 1.4, 0.0, 1.6], [3.0, 1.4, -2.5, 2.2], [3.0, 1.4, -1.5, 1.2],
+                [3.0, 1.4, 1.5, 1.2], [3.0, 1.4, 1.5708, 0.0], [2.6, 2.6, 1.5708, 0.0]]
+    # A scan after a lost track holds the arm where it is and sweeps only the wrist
+    rescan_joints: [j4, j5]
+    rescan_waypoints: [[0.0, -0.9], [0.0, -0.4], [0.7, -0.6], [0.7, -1.3], [0.0, -1.4], [-0.7, -1.3], [-0.7, -0.6]]
     speed_fraction: 0.8
     gain: 3.0                       # 1/s, joint-space P gain towards the waypoint
     waypoint_tolerance_rad: 0.03

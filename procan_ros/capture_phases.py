@@ -2,8 +2,11 @@
 
 Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
 
-* **SCAN** — sweep two light wrist joints through ``scan.waypoints`` until a fresh, tracked
-  estimate arrives; then check the target (at the base / beyond any reach → ABORT) and plan.
+* **SCAN** — move the scan joints through ``scan.waypoints`` until a fresh, tracked estimate
+  arrives; then check the target (at the base / beyond any reach → ABORT) and plan. The first
+  scan sweeps the wrist to the front at the stowed fold, then raises the arm to a look-out fold
+  (the wrist high behind the shoulder) whose wrist sweep sees targets close to the front whole;
+  a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
 * **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
   of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
   capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
@@ -222,6 +225,7 @@ class CaptureController:
         self.d_ref = 0.0
         self.pid = _Pid()
         self.scan_index = 0
+        self.rescan = False                          # SCAN after a lost track: scan.rescan_* waypoints
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -688,11 +692,12 @@ class CaptureController:
                 self.reason = f"track lost near the target: backing off ({dist:.2f} m)"
                 return res.rates, {"rmrc_status": res.status}
         joints = np.asarray(inp.joint_position, float)
-        idx = list(sc.joints)
-        goal = np.asarray(sc.waypoints[self.scan_index % len(sc.waypoints)])
+        idx, waypoints = (list(sc.rescan_joints), sc.rescan_waypoints) if self.rescan else \
+            (list(sc.joints), sc.waypoints)
+        goal = np.asarray(waypoints[self.scan_index % len(waypoints)])
         if np.max(np.abs(joints[idx] - goal)) < sc.waypoint_tolerance_rad:
             self.scan_index += 1
-            goal = np.asarray(sc.waypoints[self.scan_index % len(sc.waypoints)])
+            goal = np.asarray(waypoints[self.scan_index % len(waypoints)])
         full_goal = joints.copy()
         full_goal[idx] = goal
         rates = rmrc.joint_space_rates(joints, full_goal, self._speed_limit(inp.captured),
@@ -700,7 +705,7 @@ class CaptureController:
                                        self.cfg.rmrc.limit_stop_margin_rad)
         if self.reason.startswith("track lost near"):
             self.reason = "track lost: scanning"
-        return rates, {"scan_waypoint": self.scan_index % len(sc.waypoints)}
+        return rates, {"scan_waypoint": self.scan_index % len(waypoints)}
 
     def _hold_or_scan(self, inp, problem) -> Tuple[np.ndarray, dict]:
         """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump)."""
@@ -712,6 +717,7 @@ class CaptureController:
             self.tool_close = False
             self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
             self.scan_index = 0
+            self.rescan = True
         else:
             self.reason = f"holding: {problem or 'no fresh estimate'}"
         return np.zeros(N_JOINTS), {}

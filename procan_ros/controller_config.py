@@ -76,6 +76,8 @@ class EstimateSettings:
 class ScanSettings:
     joints: Tuple[int, ...]                          # 0-based indices of the swept joints
     waypoints: Tuple[Tuple[float, ...], ...]         # angles (rad) of those joints
+    rescan_joints: Tuple[int, ...]                   # the same, for a scan after a lost track
+    rescan_waypoints: Tuple[Tuple[float, ...], ...]  # (the arm is wherever the track was lost)
     speed_fraction: float
     gain: float
     waypoint_tolerance_rad: float
@@ -292,17 +294,25 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
         raise ConfigError("estimate.lost_after_s must be >= estimate.stale_after_s")
 
     s = _section(merged, "scan")
-    names = s.get("joints")
     joint_names = [f"j{i + 1}" for i in range(N_JOINTS)]
-    if not isinstance(names, list) or not names or any(n not in joint_names for n in names) \
-            or len(set(names)) != len(names):
-        raise ConfigError(f"scan.joints must be a list of distinct joint names of {joint_names}, got {names!r}")
-    wps = s.get("waypoints")
-    if not isinstance(wps, list) or not wps:
-        raise ConfigError("scan.waypoints must be a non-empty list of angle lists (one per scan joint)")
+
+    def sweep(joints_key: str, waypoints_key: str):
+        names = s.get(joints_key)
+        if not isinstance(names, list) or not names or any(n not in joint_names for n in names) \
+                or len(set(names)) != len(names):
+            raise ConfigError(f"scan.{joints_key} must be a list of distinct joint names of {joint_names}, "
+                              f"got {names!r}")
+        wps = s.get(waypoints_key)
+        if not isinstance(wps, list) or not wps:
+            raise ConfigError(f"scan.{waypoints_key} must be a non-empty list of angle lists (one per "
+                              f"joint of scan.{joints_key})")
+        return (tuple(joint_names.index(n) for n in names),
+                tuple(_vec(f"scan.{waypoints_key}[{i}]", w, len(names)) for i, w in enumerate(wps)))
+    joints, waypoints = sweep("joints", "waypoints")
+    rescan_joints, rescan_waypoints = sweep("rescan_joints", "rescan_waypoints")
     scan = _build(ScanSettings, s, "scan.",
-                  {"joints": tuple(joint_names.index(n) for n in names),
-                   "waypoints": tuple(_vec(f"scan.waypoints[{i}]", w, len(names)) for i, w in enumerate(wps))},
+                  {"joints": joints, "waypoints": waypoints,
+                   "rescan_joints": rescan_joints, "rescan_waypoints": rescan_waypoints},
                   speed_fraction={"positive": True, "upper": 1.0})
 
     a = _section(merged, "approach")
