@@ -63,3 +63,14 @@ def test_exp2_1_retraction_adds_no_attitude(exp2_1):
     """The fold with the wrist kept (retract.keep_joint_options) barely turns the base with the
     2 kg payload: the run's max attitude is the one before the capture."""
     assert max(exp2_1.base_attitude_max_rad) <= max(exp2_1.base_attitude_before_capture_max_rad) + 0.02
+
+
+def test_exp5_1_with_range_fusion_captures():
+    """exp5_1's cube (0.25 m from the stowed camera) is seen whole only from the scan's look-out
+    fold: found there, captured in under half the study's 59.0 s, no collision (18.1 s here; the
+    whole graph: 16.9 s). Before the look-out the sweep hit the cube at 8.1 s."""
+    r = run_scenario("exp5_1", seed=1, estimator="range_fusion", time_limit=30.0, stop_at_capture=True)
+    assert r.captured, r.reason
+    assert r.time_to_capture_s <= 59.0 / 2
+    assert r.collisions == 0 and r.capture_attempts == 1
+    assert r.phases[0][1] == "APPROACH" and r.phases[0][0] > 6.0     # found from the look-out
