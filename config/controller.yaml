@@ -83,6 +83,10 @@ common:
     timeout_s: 40.0
     keep_out_m: 0.3                 # lost with the TCP closer than this to the last fix: back off first
     retreat_speed_m_s: 0.05
+    # A back-off that gains less than backoff_progress_m in backoff_stall_s is blocked (a joint
+    # limit: the kinematic test's SERVO pose stopped at 0.21 m): the wrist sweeps from there.
+    backoff_progress_m: 0.002
+    backoff_stall_s: 1.0
     # A new track's first estimates can be centimetres off (exp3: 2.5 cm, σ 13 mm) and a plan on
     # them is re-planned mid-transit: hold still, the target in view, until σ is below
     # approach.plan_max_std_m, for at most this long.

@@ -226,6 +226,8 @@ class CaptureController:
         self.pid = _Pid()
         self.scan_index = 0
         self.rescan = False                          # SCAN after a lost track: scan.rescan_* waypoints
+        self.backoff_best: Optional[Tuple[float, float]] = None   # (farthest distance m, when)
+        self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -684,7 +686,14 @@ class CaptureController:
             tcp, _ = rmrc.tcp_pose(self.model, self.data, q)
             away = tcp - self.target_world
             dist = float(np.linalg.norm(away))
-            if dist < sc.keep_out_m:
+            if self.backoff_best is None or dist > self.backoff_best[0] + sc.backoff_progress_m:
+                self.backoff_best = (dist, now)
+            elif dist < sc.keep_out_m and not self.backoff_blocked \
+                    and now - self.backoff_best[1] > sc.backoff_stall_s:
+                # blocked (a joint limit, a singularity): sweep the wrist from here
+                self.backoff_blocked = True
+                self.reason = f"track lost near the target: backing off blocked at {dist:.2f} m, scanning"
+            if dist < sc.keep_out_m and not self.backoff_blocked:
                 v = sc.retreat_speed_m_s * away / max(dist, 1e-9)
                 res = rmrc.resolve_rates(self.model, self.data, q, v, None, settings=self.cfg.rmrc,
                                          speed_limit=self._speed_limit(inp.captured),
@@ -703,7 +712,7 @@ class CaptureController:
         rates = rmrc.joint_space_rates(joints, full_goal, self._speed_limit(inp.captured),
                                        sc.speed_fraction, sc.gain, self.robot.joint_limit,
                                        self.cfg.rmrc.limit_stop_margin_rad)
-        if self.reason.startswith("track lost near"):
+        if self.reason.startswith("track lost near the target: backing off ("):
             self.reason = "track lost: scanning"
         return rates, {"scan_waypoint": self.scan_index % len(waypoints)}
 
@@ -718,6 +727,7 @@ class CaptureController:
             self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
             self.scan_index = 0
             self.rescan = True
+            self.backoff_best, self.backoff_blocked = None, False
         else:
             self.reason = f"holding: {problem or 'no fresh estimate'}"
         return np.zeros(N_JOINTS), {}

@@ -84,6 +84,8 @@ class ScanSettings:
     timeout_s: float
     keep_out_m: float
     retreat_speed_m_s: float
+    backoff_progress_m: float     # the back-off gaining less than this ...
+    backoff_stall_s: float        # ... for this long is blocked: the wrist sweeps from there
     settle_timeout_s: float       # hold still this long at most for a new track to settle (approach.plan_max_std_m)
 
 

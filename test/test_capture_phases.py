@@ -81,7 +81,7 @@ def fresh(controller):
     return controller
 
 
-def test_scan_sweeps_only_the_wrist_until_the_target_is_seen(controller):
+def test_scan_sweeps_the_wrist_first_until_the_target_is_seen(controller):
     plant = KinematicPlant(fresh(controller), STOWED)
     for _ in range(25):
         out = plant.step(est=None)
@@ -97,6 +97,30 @@ def test_scan_sweeps_only_the_wrist_until_the_target_is_seen(controller):
     # the cage comes in square to the cube: tool x along the (tilted) face normal
     largest = max((CFG.approach.max_tilt_rad,) + CFG.approach.extra_tilts_rad + CFG.approach.fallback_tilts_rad)
     assert np.degrees(rmrc.axis_angle_error(plan.direction, [0, 0, 1])) <= np.degrees(largest) + 1e-6
+
+
+def test_first_scan_rises_to_the_look_out_a_rescan_sweeps_only_the_wrist(controller):
+    """No target: after the front sweep the first scan raises the arm to the look-out fold
+    (scan.waypoints: j2 3.0, j3 1.4); a scan after a lost track backs off from the last fix
+    until that is blocked (here a joint limit at 0.21 m), then holds j1-j3 and j6 where they are
+    and sweeps j4/j5 (scan.rescan_waypoints)."""
+    plant = KinematicPlant(fresh(controller), STOWED)
+    lowest_j3 = np.inf
+    for _ in range(int(9.0 / DT)):
+        out = plant.step(est=None)
+        assert out.phase == "SCAN"
+        lowest_j3 = min(lowest_j3, plant.q[7 + 2])
+    assert lowest_j3 < 1.5 and abs(plant.q[7 + 1] - 3.0) < 0.05
+    plant, out = _into_servo(controller)
+    frozen_stamp = plant.t
+    sweeping = 0
+    for _ in range(int((CFG.estimate.lost_after_s + 8.0) / DT)):
+        out = plant.step(est=plant.estimate(stamp=frozen_stamp))
+        if out.phase == "SCAN" and "scan_waypoint" in out.info:
+            sweeping += 1
+            if sweeping > 25:           # the back-off's rates have ramped down (the limiter)
+                assert np.all(np.abs(out.rates[[0, 1, 2, 5]]) < 1e-9), out.rates
+    assert sweeping > 25 and np.abs(out.rates[3:5]).max() > 0.05
 
 
 def test_full_cycle_kinematic_to_done(controller):
