@@ -11,8 +11,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
   capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
   option (straight joint line, wrist / arm / elbow / j1 first) is predicted free-floating (the
-  base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose;
-  paths that bring the robot's collision geometry within ``approach.clearance_m`` of the cube
+  base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose (a
+  candidate whose pre-capture pose cannot be re-solved there is rejected); paths that bring the robot's collision geometry within ``approach.clearance_m`` of the cube
   (:class:`procan_ros.cube_clearance.CubeClearance`), or whose capture pose is out of reach once
   the base has recoiled on the last leg, are rejected; the shortest with the least predicted
   base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
@@ -574,8 +574,12 @@ class CaptureController:
                     sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
                                              iterations=30)
                     if err > ap.max_plan_error_m or ang > 0.02:
+                        goal = None
                         break
                     goal = sol
+                if goal is None:
+                    reject("pre-capture pose out of reach once the base has recoiled")
+                    continue
                 path = dict(self._path_options(joints, goal))[name]
                 qf, rot_max, clear, duration = self.simulate_path(q0, path, limit, target_world)
                 if clear < ap.clearance_m:

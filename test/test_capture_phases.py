@@ -123,6 +123,27 @@ def test_first_scan_rises_to_the_look_out_a_rescan_sweeps_only_the_wrist(control
     assert sweeping > 25 and np.abs(out.rates[3:5]).max() > 0.05
 
 
+def test_a_plan_arrives_at_its_pre_capture_pose_once_the_base_has_moved(controller):
+    """exp4's yawed cube seen from the look-out (the base pitched 0.26 rad): where the pre-capture
+    pose cannot be re-solved for the predicted base pose the candidate is rejected. It used to keep
+    the stale pose: the harness's run reached the plan's joints 17 cm off, and lost the track."""
+    from scipy.spatial.transform import Rotation
+    c = fresh(controller)
+    c.target_axes = Rotation.from_euler("z", 45, degrees=True).as_matrix()
+    base_q = Rotation.from_euler("xyz", [-0.008, 0.259, 0.024]).as_quat()
+    inp = ControlInput(10.0, np.array([0.0, 2.997, 1.414, 2.491, 2.169, -0.006]), np.zeros(6),
+                       np.zeros(3), base_q, None, False)
+    target = np.array([0.342, -0.238, 0.418])
+    plan = c.make_plan(target, inp)
+    if plan is not None:
+        q0 = dyn.configuration(np.zeros(3), base_q, inp.joint_position)
+        qf, _, _, _ = c.simulate_path(q0, plan.via + [plan.pre_joints], ROBOT.velocity_limit)
+        pre = target - CFG.approach.standoff_m * plan.direction
+        assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre) < 0.02, plan.label
+    else:
+        assert c.plan_rejections.get("pre-capture pose out of reach once the base has recoiled", 0) > 0
+
+
 def test_full_cycle_kinematic_to_done(controller):
     """SCAN → APPROACH → SERVO → CAPTURE → RETRACT → DONE on the kinematic plant."""
     plant = KinematicPlant(fresh(controller), STOWED)
