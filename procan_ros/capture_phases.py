@@ -12,7 +12,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
   option (straight joint line, wrist / arm / elbow / j1 first) is predicted free-floating (the
   base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose (a
-  candidate whose pre-capture pose cannot be re-solved there is rejected); paths that bring the robot's collision geometry within ``approach.clearance_m`` of the cube
+  candidate whose pre-capture pose cannot be re-solved there is rejected); paths that bring the
+  robot's collision geometry within ``approach.clearance_m`` of the cube
   (:class:`procan_ros.cube_clearance.CubeClearance`), or whose capture pose is out of reach once
   the base has recoiled on the last leg, are rejected; the shortest with the least predicted
   base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
