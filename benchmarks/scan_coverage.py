@@ -8,7 +8,7 @@ time of the first whole view. The shipped scan against the wrist-only sweep it r
 
     .venv/bin/python benchmarks/scan_coverage.py [--targets 100] [--duration 40]
 
-Prints a table; asserts nothing (test/test_scan_coverage.py does). ~2 min of wall time.
+Prints a table; asserts nothing (test/test_scan_coverage.py does). ~1 min of wall time.
 """
 from __future__ import annotations
 
