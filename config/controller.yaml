@@ -153,6 +153,10 @@ common:
     clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
     advance_speed_m_s: 0.06         # depth reference ramp
     retreat_speed_m_s: 0.03
+    # The ramp's rate is fed forward (1: all of it): a PID alone trails a ramp by rate / kp (5 cm
+    # at kp 1.2), and the last 4-5 cm then close exponentially (exp5_1: 2 s after the ramp ended).
+    # The study preset has none (its PID as the study ran it).
+    depth_feedforward: 1.0
     blind_advance_s: 1.5            # a stale track inside the clear depth: keep the last world fix this long
     stall_s: 4.0                    # no progress this long ...
     stall_progress_m: 0.003         # ... of more than this: out of reach / stuck
@@ -160,7 +164,10 @@ common:
 
   capture:
     position_tolerance_m: 0.012     # |target − TCP| (the world locks within 0.03)
-    velocity_tolerance_m_s: 0.02    # |relative velocity|
+    velocity_tolerance_m_s: 0.02    # |relative velocity|, low-passed with this time constant:
+    # from the measured joint rates it spikes to 2-4 cm/s for a cycle every few tenths of a second
+    # at rest (exp5_1), and each spike restarted the dwell
+    velocity_filter_s: 0.1
     dwell_s: 0.2
     close_timeout_s: 0.6            # no /tool/captured after closing: open, back to SERVO
     max_attempts: 3
@@ -194,6 +201,7 @@ presets:
   # The study's PID gains (PROCAN.md §5), read as v_d (m/s) = Kp e + Ki ∫e + Kd ė with e in m.
   study:
     servo:
+      depth_feedforward: 0.0
       lateral: {kp: 0.1, ki: 0.01, kd: 0.01}
       depth: {kp: 0.1, ki: 0.01, kd: 0.01}
       vertical: {kp: 0.15, ki: 0.0, kd: 0.01}

@@ -224,6 +224,7 @@ class CaptureController:
         self.plan: Optional[Plan] = None
         self.plan_target: Optional[np.ndarray] = None
         self.d_ref = 0.0
+        self.rel_speed: Optional[float] = None       # SERVO: low-passed TCP-target speed (m/s)
         self.pid = _Pid()
         self.scan_index = 0
         self.rescan = False                          # SCAN after a lost track: scan.rescan_* waypoints
@@ -793,6 +794,7 @@ class CaptureController:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
             self.d_ref = ap.standoff_m
             self.pid.reset()
+            self.rel_speed = None
             return self._servo(inp, q, qd, rot, problem)
         goal = self.plan.via[0] if self.plan.via else self.plan.pre_joints
         rates = rmrc.joint_space_rates(joints, goal, limit, ap.speed_fraction, ap.gain,
@@ -842,6 +844,7 @@ class CaptureController:
         ang = rmrc.rotation_error(trot, self.plan.rotation)
 
         # depth reference: align laterally first, then advance along the tool axis
+        d_ref_before = self.d_ref
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad:
             self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
         elif lateral > sv.retreat_lateral_m and depth < sv.clear_depth_m:
@@ -862,6 +865,8 @@ class CaptureController:
         self.pid.previous = e
         v_axes = kp * e + ki * self.pid.integral + kd * self.pid.derivative
         v = axes.T @ v_axes + self.target_velocity   # feed-forward of a drifting target
+        # and of the depth reference's rate (the goal moves along a as d_ref shrinks)
+        v -= sv.depth_feedforward * (self.d_ref - d_ref_before) / dt * a
         speed = float(np.linalg.norm(v))
         if speed > sv.max_speed_m_s:
             v *= sv.max_speed_m_s / speed
@@ -870,11 +875,14 @@ class CaptureController:
                                  speed_limit=self._speed_limit(inp.captured),
                                  joint_limit=self.robot.joint_limit, mode="full")
         gjm = dyn.generalized_jacobian(self.model, self.data, q, "tcp")
-        rel_vel = gjm[:3] @ qd - self.target_velocity
+        rel_speed = float(np.linalg.norm(gjm[:3] @ qd - self.target_velocity))
+        alpha = min(1.0, dt / cp.velocity_filter_s) if cp.velocity_filter_s > 0 else 1.0
+        self.rel_speed = rel_speed if self.rel_speed is None else \
+            (1 - alpha) * self.rel_speed + alpha * rel_speed
         distance = float(np.linalg.norm(aim - tcp))
         info = {"tcp_error_m": distance, "lateral_m": lateral, "depth_m": depth, "axis_error_rad": ang,
                 "d_ref_m": self.d_ref, "condition": res.condition, "rmrc_status": res.status,
-                "relative_speed_m_s": float(np.linalg.norm(rel_vel))}
+                "relative_speed_m_s": self.rel_speed}
 
         # progress / stall (out of reach, limits)
         if distance < self.best_error - sv.stall_progress_m:

@@ -135,6 +135,7 @@ class ServoSettings:
     clear_depth_m: float
     advance_speed_m_s: float
     retreat_speed_m_s: float
+    depth_feedforward: float      # 0-1: this share of the depth reference's rate is fed forward
     blind_advance_s: float
     stall_s: float
     stall_progress_m: float
@@ -145,6 +146,7 @@ class ServoSettings:
 class CaptureSettings:
     position_tolerance_m: float
     velocity_tolerance_m_s: float
+    velocity_filter_s: float      # time constant of the low-pass on the relative speed
     dwell_s: float
     close_timeout_s: float
     max_attempts: int
@@ -350,9 +352,9 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",
                    {k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
-                   blind_advance_s={"nonneg": True})
+                   blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0})
     c = _build(CaptureSettings, _section(merged, "capture"), "capture.",
-               max_attempts={"positive": True, "integer": True})
+               max_attempts={"positive": True, "integer": True}, velocity_filter_s={"nonneg": True})
     rt = _section(merged, "retract")
     if not isinstance(rt.get("pose"), str):
         raise ConfigError(f"retract.pose must be a pose name of config/robot.yaml, got {rt.get('pose')!r}")

@@ -199,6 +199,30 @@ def _into_servo(controller):
     raise AssertionError(f"never reached SERVO: {out.phase} {out.reason}")
 
 
+def _ramp_lag(controller):
+    """Largest depth lag (m) of the TCP behind the servo's depth reference while it ramps."""
+    plant, out = _into_servo(controller)
+    lags = []
+    for _ in range(int(4.0 / DT)):
+        out = plant.step()
+        if out.phase != "SERVO":
+            break
+        d_ref = out.info.get("d_ref_m")
+        if d_ref is not None and 0.03 < d_ref < CFG.approach.standoff_m - 0.03:
+            lags.append(out.info["depth_m"] - d_ref)
+    assert lags, out.reason
+    return max(lags)
+
+
+def test_servo_feeds_the_depth_ramp_forward():
+    """With the ramp's rate fed forward (servo.depth_feedforward) the TCP keeps up with the depth
+    reference; a PID alone trails it by about advance_speed / kp (5 cm)."""
+    lag = _ramp_lag(CaptureController(ROBOT, CFG, HEAVY, reach=REACH))
+    no_ff = replace(CFG, servo=replace(CFG.servo, depth_feedforward=0.0))
+    lag_pid = _ramp_lag(CaptureController(ROBOT, no_ff, HEAVY, reach=REACH))
+    assert lag < 0.015 < 0.03 < lag_pid, (lag, lag_pid)
+
+
 def test_stale_and_nan_estimates_hold_then_scan_never_jump(controller):
     plant, out = _into_servo(controller)
     for _ in range(10):
