@@ -16,9 +16,9 @@ comes instead from range fusion's core (:class:`procan_ros.target_estimator.Targ
 node's defaults) fed with the CubeSat's true silhouette box clipped to the image (+ edge noise:
 the detector's stand-in, ``test/world_sweep.py``) at the camera rate and the laser at its rate,
 with the camera and laser poses from the measured joints and base pose; it passes the last
-published estimate every cycle, as the controller node does. exp2_1: ~13 s wall instead of the
-graph's 60 s; seeds 0-4 captured at 9.3-11.1 s with the base turned 0.22-0.35 rad (the graph:
-9.1-9.3 s, 0.22 rad). ``estimator="detector"``
+published estimate every cycle, as the controller node does. exp2_1: ~10 s wall instead of the
+graph's 55 s; seeds 0-4 captured at 7.5-9.6 s with the base turned 0.21-0.34 rad (the graph:
+7.6 s, 0.21 rad). ``estimator="detector"``
 (``--detector``): the boxes come from the shipped detector on the rendered images (~26 s wall).
 
 Usage (script): ``.venv/bin/python test/closed_loop_harness.py exp2_1 [exp2 ...] [--preset study]

@@ -50,8 +50,8 @@ def exp2_1_fusion():
 def test_exp2_1_with_range_fusion_captures(exp2_1_fusion):
     """Controller + range fusion's core (the detector's boxes stood in by the true silhouette):
     captured in under half the study's time, the base turned less than the study's maximum.
-    Seeds 0-4: 9.3-11.1 s; 0.22-0.24 rad in four, 0.35 in one (its cube attitude estimate made
-    another 16° face plan score best, predicted 0.325 rad); the whole graph: 9.1-9.3 s, 0.22 rad."""
+    Seeds 0-4: 7.5-9.6 s; 0.21-0.24 rad in four, 0.34 in one (its cube attitude estimate made
+    another 16° face plan score best); the whole graph: 7.6 s, 0.21 rad."""
     r = exp2_1_fusion
     assert r.captured and r.final_phase == "DONE", r.reason
     assert r.time_to_capture_s <= STUDY_TIME_S / 2
@@ -67,8 +67,9 @@ def test_exp2_1_retraction_adds_no_attitude(exp2_1):
 
 def test_exp5_1_with_range_fusion_captures():
     """exp5_1's cube (0.25 m from the stowed camera) is seen whole only from the scan's look-out
-    fold: found there, captured in under half the study's 59.0 s, no collision (18.1 s here; the
-    whole graph: 16.9 s). Before the look-out the sweep hit the cube at 8.1 s."""
+    fold: found there, captured in under half the study's 59.0 s, no collision (18.0 s here, seeds
+    0 and 2-4: 16.8-17.0 s; the whole graph: 15.5 s). Before the look-out the sweep hit the cube
+    at 8.1 s."""
     r = run_scenario("exp5_1", seed=1, estimator="range_fusion", time_limit=30.0, stop_at_capture=True)
     assert r.captured, r.reason
     assert r.time_to_capture_s <= 59.0 / 2
