@@ -223,6 +223,37 @@ def test_servo_feeds_the_depth_ramp_forward():
     assert lag < 0.015 < 0.03 < lag_pid, (lag, lag_pid)
 
 
+class SpikyPlant(KinematicPlant):
+    """The measured joint rates spike (j5 +0.3 rad/s, ~5 cm/s at the TCP) one cycle in eight, as
+    the world's did at rest."""
+
+    cycles = 0
+
+    def step(self, est="auto"):
+        self.cycles += 1
+        if self.cycles % 8 == 0:        # only what the controller reads: step() then sets qd
+            self.qd = self.qd + np.array([0, 0, 0, 0, 0.3, 0])
+        return super().step(est)
+
+
+def _time_to_close(cfg):
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
+    plant = SpikyPlant(c, STOWED)
+    for _ in range(int(20 / DT)):
+        out = plant.step()
+        if out.phase == "CAPTURE":
+            return plant.t
+    return None
+
+
+def test_a_one_cycle_spike_of_the_measured_speed_does_not_restart_the_dwell():
+    """capture.velocity_filter_s low-passes the relative speed: with it the tool closes; without
+    it each spike restarts the 0.2 s dwell (8 cycles apart, the dwell is 10) and it never does."""
+    assert _time_to_close(CFG) is not None
+    unfiltered = replace(CFG, capture=replace(CFG.capture, velocity_filter_s=0.0))
+    assert _time_to_close(unfiltered) is None
+
+
 def test_stale_and_nan_estimates_hold_then_scan_never_jump(controller):
     plant, out = _into_servo(controller)
     for _ in range(10):
