@@ -61,9 +61,11 @@ common:
     # The first scan, from `stowed` (tool to +y, the wrist over the base): joint-space lines
     # through these waypoints of j2, j3, j4, j5, in order, then again from the first.
     # 1. The wrist swings the view to the front and up at the stowed fold (exp2_1 and exp3 are
-    #    seen whole at 2.2-2.4 s) and back.
+    #    seen whole at 2.2-2.4 s) and part of the way back.
     # 2. Look-out: the arm rises to j2 3.0, j3 1.4 (the forearm upright, the wrist 0.2 m up behind
-    #    the shoulder), the tool still to +y. The heavy base pitches ~0.28 rad on the way.
+    #    the shoulder) while the wrist turns to the first view. The heavy base pitches ~0.27 rad.
+    #    (Back to the stowed wrist first: exp5 seen 0.6 s later; straight from the front view:
+    #    exp5 not planned in one seed of four.)
     # 3. The wrist sweeps the front from up there. A target as close as exp5's (0.25 m from the
     #    stowed camera) is seen whole only from there: at the stowed fold the only whole views of
     #    it leave the cage 2-3 cm off the cube and every path to them touches it; the old sweep
@@ -71,7 +73,7 @@ common:
     # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage
     # in step 1 (at 1.2 s). Measured (benchmarks/scan_coverage.py): see the README.
     joints: [j2, j3, j4, j5]
-    waypoints: [[2.6, 2.6, 0.0, -0.9], [2.6, 2.6, 1.5708, 0.0],
+    waypoints: [[2.6, 2.6, 0.0, -0.9], [2.6, 2.6, 1.0, -0.3],
                 [3.0, 1.4, 2.5, 2.2], [3.0, 1.4, 0.0, 1.6], [3.0, 1.4, -2.5, 2.2], [3.0, 1.4, -1.5, 1.2],
                 [3.0, 1.4, 1.5, 1.2], [3.0, 1.4, 1.5708, 0.0], [2.6, 2.6, 1.5708, 0.0]]
     # A scan after a lost track holds the arm where it is and sweeps only the wrist
