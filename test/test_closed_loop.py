@@ -67,9 +67,8 @@ def test_exp2_1_retraction_adds_no_attitude(exp2_1):
 
 def test_exp5_1_with_range_fusion_captures():
     """exp5_1's cube (0.25 m from the stowed camera) is seen whole only from the scan's look-out
-    fold: found there, captured in under half the study's 59.0 s, no collision (18.0 s here, seeds
-    0 and 2-4: 16.8-17.0 s; the whole graph: 15.5 s). Before the look-out the sweep hit the cube
-    at 8.1 s."""
+    fold: found there, captured in under half the study's 59.0 s, no collision (15.7 s here, seeds
+    0, 2, 3: 15.3-15.6 s). Before the look-out the sweep hit the cube at 8.1 s."""
     r = run_scenario("exp5_1", seed=1, estimator="range_fusion", time_limit=30.0, stop_at_capture=True)
     assert r.captured, r.reason
     assert r.time_to_capture_s <= 59.0 / 2
