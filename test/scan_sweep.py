@@ -27,15 +27,15 @@ from procan_ros import dynamics as dyn  # noqa: E402
 from procan_ros.capture_phases import CaptureController, ControlInput  # noqa: E402
 from procan_ros.controller_config import ControllerConfig, load_controller_config  # noqa: E402
 from procan_ros.cube_clearance import CubeClearance  # noqa: E402
-from procan_ros.cube_geometry import CORNER_SIGNS  # noqa: E402
+from procan_ros.cube_geometry import box_edges  # noqa: E402
 from procan_ros.reach_bound import reach_bound  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
 from procan_ros.servo_driver_core import ServoDriverCore  # noqa: E402
 from procan_ros.servo_model import load_servo_config  # noqa: E402
+from procan_ros.target_estimator import EDGE_M  # noqa: E402
 from procan_ros.world_sim import CameraModel, ZeroGWorld  # noqa: E402
 
-EDGE_M = 0.1
 WHOLE_MARGIN_PX = 4.0     # every corner this far inside the image counts as a whole view
 TOUCH_M = 0.01            # the robot this close to the cube counts as touching it
 
@@ -98,13 +98,11 @@ def record_scan(scenario: str = "exp5_1", duration_s: float = 12.0, every_s: flo
 
 
 def _whole(camera: CameraModel, pose: pin.SE3, centre: np.ndarray) -> bool:
-    corners = (centre + 0.5 * EDGE_M * CORNER_SIGNS - pose.translation) @ pose.rotation
-    if np.any(corners[:, 2] < 0.05):
-        return False
-    u = camera.fx * corners[:, 0] / corners[:, 2] + camera.cx
-    v = camera.fy * corners[:, 1] / corners[:, 2] + camera.cy
+    edges, _, valid = box_edges(centre, np.eye(3)[None], 0.5 * EDGE_M, pose.translation, pose.rotation,
+                                camera.fx, camera.fy, camera.cx, camera.cy)
+    u0, v0, u1, v1 = edges[0]
     m = WHOLE_MARGIN_PX
-    return bool(u.min() > m and v.min() > m and u.max() < camera.width - 1 - m and v.max() < camera.height - 1 - m)
+    return bool(valid[0] and u0 > m and v0 > m and u1 < camera.width - 1 - m and v1 < camera.height - 1 - m)
 
 
 def first_view(record: ScanRecord, centre, clearance: Optional[CubeClearance] = None) -> FirstView:
