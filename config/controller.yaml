@@ -93,6 +93,14 @@ common:
     # them is re-planned mid-transit: hold still, the target in view, until σ is below
     # approach.plan_max_std_m, for at most this long.
     settle_timeout_s: 1.5
+    # A track still settling after settle_look_after_s: the wrist (j4-j6) turns the laser's beam
+    # onto the fix, so that the laser ranges the cube. From the view it was found in the beam can
+    # miss it, and the depth then rests on the box size alone (exp2: σ 12-20 mm and 1.9 cm off
+    # after the whole settle; with the look: 3 mm off, σ 5 mm, 0.14 s later). Tracks that settle
+    # at once (exp2_1, exp3: 0.1-0.15 s) keep the view they were found in, and their plans.
+    settle_look_after_s: 0.3
+    settle_look_gain: 2.0
+    settle_look_rate_rad_s: 0.5
 
   approach:
     # Candidate approach directions (unit, world; the tool comes in along it): face normals of an
@@ -122,6 +130,11 @@ common:
     replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
+    # When no direction has a plan that way: the end of each path option whose re-solve failed is
+    # solved by shooting (least squares on the predicted end pose; at most this many steps, each
+    # 7 path predictions). The re-solve diverges where the base turns as much as the arm (the
+    # light base: exp2's paths turned it 0.6, then 1.3 rad as the goal moved); 0: no fallback.
+    shooting_steps: 40
     arrive_position_m: 0.02         # pre-capture reached (or the plan's joints reached): hand over to SERVO
     arrive_axis_rad: 0.1
     timeout_s: 25.0
@@ -152,6 +165,11 @@ common:
     lateral_gate_m: 0.008           # advance in depth only when the lateral error is below this ...
     axis_gate_rad: 0.08             # ... and the tool axis within this of the approach direction
     retreat_lateral_m: 0.016        # lateral error above this with the cube near the mouth: back off
+    # The same by the clearance of the robot to the (estimated) cube, inside the clear depth: a
+    # face leant 12-16° fills the cage to fit_margin_m, so the lateral gate alone let the cage
+    # touch the cube (exp5_1: 2-3 mm to spare at 3-6 mm lateral error, then contact).
+    advance_clearance_m: 0.003
+    retreat_clearance_m: 0.001
     clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
     advance_speed_m_s: 0.06         # depth reference ramp
     retreat_speed_m_s: 0.03

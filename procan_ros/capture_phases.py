@@ -7,6 +7,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   scan sweeps the wrist to the front at the stowed fold, then raises the arm to a look-out fold
   (the wrist high behind the shoulder) whose wrist sweep sees targets close to the front whole;
   a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
+  A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
+  one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
 * **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
   of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
   capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
@@ -14,20 +16,25 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose (a
   candidate whose pre-capture pose cannot be re-solved there is rejected); paths that bring the
   robot's collision geometry within ``approach.clearance_m`` of the cube
-  (:class:`procan_ros.cube_clearance.CubeClearance`), or whose capture pose is out of reach once
-  the base has recoiled on the last leg, are rejected; the shortest with the least predicted
-  base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
+  (:class:`procan_ros.cube_clearance.CubeClearance`), that end further than
+  ``approach.arrive_position_m`` from the pre-capture pose, or whose capture pose is out of reach
+  once the base has recoiled on the last leg (the servo's straight line predicted there too),
+  are rejected; the shortest with the least predicted base rotation wins. When no direction has
+  a plan, the rejected paths' ends are solved by shooting (least squares on the predicted end
+  pose) and a path with the wrist turned to `stowed` first is tried as well. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
   normals lean further (``approach.extra_tilts_rad``, each level planned, the best score wins)
   while the cube still fits the cage; ``approach.fallback_tilts_rad`` only when none of those
   is feasible.
   The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
   poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
-  position error → v_d (world) → θ̇ = J*⁺ v_d (:func:`procan_ros.rmrc.resolve_rates`, tool axis
-  held on the approach direction, roll left to the base-rotation minimiser). Anti-clip: the depth
-  reference only advances while the lateral and axis errors are inside their gates, and backs off
-  when the lateral error grows with the cube near the cage mouth — align laterally first, then
-  advance along the tool axis with the cage open.
+  position error → v_d (world) → θ̇ = J*⁺ v_d (:func:`procan_ros.rmrc.resolve_rates`, the full
+  twist: the tool axis on the approach direction, the cage's roll fitted to the cube's current
+  attitude estimate). Anti-clip: the depth reference only advances while the lateral and axis
+  errors are inside their gates and, with the cube inside the clear depth, the robot keeps
+  ``servo.advance_clearance_m`` from it; it backs off when the lateral error grows or the
+  clearance falls below ``servo.retreat_clearance_m`` with the cube near the cage mouth — align
+  laterally first, then advance along the tool axis with the cage open.
 * **CAPTURE** — error and relative velocity inside tolerances for ``dwell_s`` → close the tool;
   ``/tool/captured`` → RETRACT; no capture within ``close_timeout_s`` → open, back to SERVO
   (``max_attempts``).
@@ -59,6 +66,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import pinocchio as pin
+from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
@@ -198,6 +206,7 @@ class CaptureController:
         self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
                                           base_mass)
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
+        self.stowed_joints = robot.pose("stowed")                  # rad; the fallback paths turn the wrist to it
         self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
         self.payload_data = self.payload_model.createData()
         self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
@@ -455,6 +464,18 @@ class CaptureController:
                 ("arm first", [arm_first, goal]), ("elbow first", [elbow_first, goal]),
                 ("turn first", [turn_first, goal])]
 
+    def _fallback_path_options(self, start, goal) -> List[Tuple[str, List[np.ndarray]]]:
+        """Joint-space paths tried only by the shooting fallback: the wrist to `stowed`'s first
+        (the cage turned away from a target it was looking at from close by), then the arm, then
+        the wrist (exp2, the light base: every other path's cage clipped the cube as the arm set off)."""
+        wrist = self.stowed_joints[3:]
+        return [("wrist stowed first", [np.concatenate([start[:3], wrist]),
+                                        np.concatenate([goal[:3], wrist]), goal])]
+
+    def _path(self, name: str, start, goal) -> List[np.ndarray]:
+        """The waypoints of path option ``name`` from ``start`` to ``goal`` (rad)."""
+        return dict(self._path_options(start, goal) + self._fallback_path_options(start, goal))[name]
+
     def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
         """Choose the approach direction and path (see module doc). For each direction and IK seed:
         the pre-capture pose (TCP ``standoff_m`` before the target on the approach line, cage
@@ -494,7 +515,9 @@ class CaptureController:
         # against 0.38 at 8°); the fallback tilts only when none of those is feasible
         levels = [(ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad)] + [(t,) for t in ap.fallback_tilts_rad]
         planned = set()        # a face normal already within a tilt of the line of sight (or facing
+        failed: List[list] = []   # per level: the (candidate, path option) pairs rejected
         for group in levels:   # away) gives the same direction at every level: planned once
+            failed.append([])
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
@@ -510,7 +533,24 @@ class CaptureController:
                     # the solutions nearest to the current joints go on to the path prediction
                     mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
                     candidates += mine[:ap.candidates_per_direction]
-                plan = self._best_path(candidates, q0, joints, target_world, limit, reject)
+                plan = self._best_path(candidates, q0, joints, target_world, limit, reject,
+                                       failed=failed[-1])
+                if plan is not None and (best is None or plan.score < best.score):
+                    best = plan
+            if best is not None:
+                return best
+        # fallback, level by level: the rejected path options again, their end solved by
+        # shooting, and the fallback path options
+        extra = [name for name, _ in self._fallback_path_options(joints, joints)]
+        for pending in (failed if ap.shooting_steps else []):
+            retry: Dict[int, Tuple[tuple, set]] = {}
+            for cand, name in pending:
+                retry.setdefault(id(cand), (cand, set(extra)))[1].add(name)
+            for cand, names in retry.values():
+                if self.cancel.is_set():
+                    return None
+                plan = self._best_path([cand], q0, joints, target_world, limit, reject, only=names,
+                                       shoot=True)
                 if plan is not None and (best is None or plan.score < best.score):
                     best = plan
             if best is not None:
@@ -562,33 +602,42 @@ class CaptureController:
             mine.append((a_w, r_w, label, pre, cap, pre_w))
         return mine
 
-    def _best_path(self, candidates, q0, joints, target_world, limit, reject) -> Optional[Plan]:
-        """The best-scoring joint path to one of ``candidates`` (see :meth:`make_plan`)."""
+    def _best_path(self, candidates, q0, joints, target_world, limit, reject, failed=None,
+                   only: Optional[set] = None, shoot: bool = False) -> Optional[Plan]:
+        """The best-scoring joint path to one of ``candidates`` (see :meth:`make_plan`); the
+        (candidate, path option) pairs rejected go to ``failed``;
+        ``only``: these path options (names), the fallback ones included; ``shoot``: the
+        path's end solved by :meth:`_shoot_goal` instead of re-solved."""
         ap = self.cfg.approach
         best: Optional[Plan] = None
-        for a_w, r_w, label, pre, cap, pre_w in candidates:
-            for name, _ in self._path_options(joints, pre):
-                goal = pre
-                for _ in range(ap.predict_iterations):
-                    path = dict(self._path_options(joints, goal))[name]
-                    qf, _, _, _ = self.simulate_path(q0, path, limit)
-                    # where the base will be at the end: re-solve the pre-capture pose there
-                    sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
-                                             iterations=30)
-                    if err > ap.max_plan_error_m or ang > 0.02:
-                        goal = None
-                        break
-                    goal = sol
+        for cand in candidates:
+            a_w, r_w, label, pre, cap, pre_w = cand
+            options = self._path_options(joints, pre)
+            if only is not None:
+                options += self._fallback_path_options(joints, pre)
+            for name, _ in options:
+                if only is not None and name not in only:
+                    continue
+                goal = self._shoot_goal(q0, joints, name, pre, pre_w, r_w, limit) if shoot else \
+                    self._resolved_goal(q0, joints, name, pre, pre_w, r_w, limit)
+                why = None
                 if goal is None:
-                    reject("pre-capture pose out of reach once the base has recoiled")
-                    continue
-                path = dict(self._path_options(joints, goal))[name]
-                qf, rot_max, clear, duration = self.simulate_path(q0, path, limit, target_world)
-                if clear < ap.clearance_m:
-                    reject("path clips the cube")
-                    continue
-                if not self._capture_reachable_after(qf, cap, target_world, r_w, a_w, limit):
-                    reject("capture pose out of reach once the base has recoiled")
+                    why = "pre-capture pose out of reach once the base has recoiled"
+                else:
+                    path = self._path(name, joints, goal)
+                    qf, rot_max, clear, duration = self.simulate_path(q0, path, limit, target_world)
+                    # each re-solve can succeed while the iteration does not converge (the light
+                    # base: exp2's ended 6-8 cm off): the path must end where the servo takes over
+                    if np.linalg.norm(rmrc.tcp_pose(self.model, self.data, qf)[0] - pre_w) > ap.arrive_position_m:
+                        why = "pre-capture pose out of reach once the base has recoiled"
+                    elif clear < ap.clearance_m:
+                        why = "path clips the cube"
+                    elif not self._capture_reachable_after(qf, cap, target_world, r_w, a_w, limit):
+                        why = "capture pose out of reach once the base has recoiled"
+                if why is not None:
+                    reject(why + (" (shooting)" if shoot else ""))
+                    if failed is not None:
+                        failed.append((cand, name))
                     continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
@@ -597,11 +646,44 @@ class CaptureController:
                                 via=[np.asarray(w) for w in path[:-1]])
         return best
 
+    def _resolved_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
+        """The end of path option ``name`` re-solved ``approach.predict_iterations`` times for the
+        base pose predicted at its end (fixed-point); None when a re-solve fails."""
+        ap = self.cfg.approach
+        goal = pre
+        for _ in range(ap.predict_iterations):
+            qf, _, _, _ = self.simulate_path(q0, self._path(name, joints, goal), limit)
+            sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
+                                     iterations=30)
+            if err > ap.max_plan_error_m or ang > 0.02:
+                return None
+            goal = sol
+        return goal
+
+    def _shoot_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
+        """The end g of path option ``name`` whose free-floating prediction from ``q0`` ends with
+        the TCP at ``pre_w`` (world, m) and the cage at ``r_w``: least squares (scipy, inside the
+        IK's joint limits) on the predicted end pose, from the fixed-base solution ``pre``. None
+        when it ends further than ``approach.max_plan_error_m`` / 0.02 rad off."""
+        ap, ik = self.cfg.approach, self.cfg.ik
+        lim = self.robot.joint_limit - ik.limit_margin_rad
+
+        def residual(g):
+            qf, _, _, _ = self.simulate_path(q0, self._path(name, joints, g), limit)
+            tcp, rot = rmrc.tcp_pose(self.model, self.data, qf)
+            return np.concatenate([tcp - pre_w, ik.axis_weight_m * pin.log3(r_w @ rot.T)])
+        x0 = np.clip(np.asarray(pre, dtype=float), -lim + 1e-6, lim - 1e-6)
+        sol = least_squares(residual, x0, bounds=(-lim, lim), diff_step=1e-3,
+                            max_nfev=ap.shooting_steps, xtol=1e-6)
+        err = float(np.linalg.norm(sol.fun[:3]))
+        ang = float(np.linalg.norm(sol.fun[3:])) / ik.axis_weight_m
+        return sol.x if err <= ap.max_plan_error_m and ang <= 0.02 else None
+
     def _capture_reachable_after(self, q_pre, cap, target_world, r_w, a_w, limit) -> bool:
         """Whether the capture pose is still reachable, and well-conditioned, from the predicted
         pre-capture state ``q_pre`` (13,) once the base has recoiled further on the last leg
         (predicted as the joint line to ``cap``, the capture pose re-solved for where the base
-        ends up)."""
+        ends up), and the servo's straight line there predicted to reach it (:meth:`_servo_line_reaches`)."""
         ap = self.cfg.approach
         goal = cap
         for _ in range(ap.predict_iterations):
@@ -610,7 +692,41 @@ class CaptureController:
                                       iterations=30)
             if err > ap.max_plan_error_m or ang > 0.02:
                 return False
-        return self._well_conditioned(qf[:3], qf[3:7], goal, a_w)
+        if not self._well_conditioned(qf[:3], qf[3:7], goal, a_w):
+            return False
+        # the re-solve need not converge, and the servo moves the TCP along the approach line,
+        # not the joints along a line: where the base turns as much as the arm (the light base)
+        # that line can run into a singularity though the joint line's end is reachable
+        return self._servo_line_reaches(q_pre, target_world, r_w, limit)
+
+    def _servo_line_reaches(self, q_pre, target_world, r_w, limit) -> bool:
+        """Whether the servo's last leg from the predicted pre-capture state ``q_pre`` (13,) —
+        the TCP along a straight line to ``target_world`` at ``servo.advance_speed_m_s``, the cage
+        held at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating) —
+        comes within ``capture.position_tolerance_m`` of it before the RMRC stops (singular, a
+        joint limit) or twice the nominal time has passed."""
+        ap, sv = self.cfg.approach, self.cfg.servo
+        dt = ap.predict_step_s
+        q = np.asarray(q_pre, dtype=float).copy()
+        start = rmrc.tcp_pose(self.model, self.data, q)[0]
+        length = float(np.linalg.norm(target_world - start))
+        nominal = length / sv.advance_speed_m_s
+        t = 0.0
+        while t < 2.0 * nominal + 1.0:
+            tcp, rot = rmrc.tcp_pose(self.model, self.data, q)
+            if np.linalg.norm(target_world - tcp) < self.cfg.capture.position_tolerance_m:
+                return True
+            ref = start + (target_world - start) * min(1.0, (t + dt) / nominal)
+            v = (ref - tcp) / dt
+            w = rmrc.rotation_rate(rot, r_w, sv.axis_gain, sv.max_axis_rate_rad_s)
+            res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
+                                     speed_limit=limit, joint_limit=self.robot.joint_limit, mode="full")
+            if res.scale == 0.0:
+                return False
+            q = pin.integrate(self.model, q, np.concatenate(
+                [rmrc.base_rate_map(self.model, self.data, q) @ res.rates, res.rates]) * dt)
+            t += dt
+        return False
 
     def _well_conditioned(self, base_p, base_q, joints, a_w) -> bool:
         """Whether the 6-D task Jacobian (GJM) at this capture configuration keeps
@@ -663,7 +779,9 @@ class CaptureController:
                 # a fresh track is still converging (the first estimate can be centimetres off):
                 # hold still with the target in view rather than plan on it
                 self.reason = f"target found, estimate settling (σ {std * 1000:.0f} mm): holding"
-                return np.zeros(N_JOINTS), {}
+                if now - self.settle_since < sc.settle_look_after_s:
+                    return np.zeros(N_JOINTS), {}
+                return self._look_at_rates(q, self.target_world, inp.captured), {}
             target = self._target_now(now)
             reason, margin = self.target_check(target, inp)
             if reason is not None:
@@ -721,6 +839,25 @@ class CaptureController:
         if self.reason.startswith("track lost near the target: backing off ("):
             self.reason = "track lost: scanning"
         return rates, {"scan_waypoint": self.scan_index % len(waypoints)}
+
+    def _look_at_rates(self, q, target_world, captured: bool) -> np.ndarray:
+        """Wrist rates (rad/s; j1-j3 held) turning the laser's beam (its +x) onto ``target_world``
+        (m, world): ``scan.settle_look_gain`` × the angle, at most ``scan.settle_look_rate_rad_s``,
+        through the laser frame's GJM angular rows for j4-j6 (damped least squares), within the
+        speed and joint-limit caps."""
+        sc = self.cfg.scan
+        rates = np.zeros(N_JOINTS)
+        if sc.settle_look_gain <= 0.0 or target_world is None:
+            return rates
+        pose = dyn.frame_pose(self.model, self.data, q, "laser")
+        omega = rmrc.axis_alignment_rate(pose.rotation[:, 0], target_world - pose.translation,
+                                         sc.settle_look_gain, sc.settle_look_rate_rad_s)
+        jac = dyn.generalized_jacobian(self.model, self.data, q, "laser")[3:, 3:]
+        lam2 = self.cfg.rmrc.damping_max ** 2
+        rates[3:] = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(3), omega)
+        return rmrc.joint_space_rates(q[7:], q[7:] + rates, self._speed_limit(captured),
+                                      self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,
+                                      self.cfg.rmrc.limit_stop_margin_rad)
 
     def _hold_or_scan(self, inp, problem) -> Tuple[np.ndarray, dict]:
         """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump)."""
@@ -841,13 +978,20 @@ class CaptureController:
         to_target = aim - tcp
         depth = float(np.dot(to_target, a))
         lateral = float(np.linalg.norm(to_target - depth * a))
-        ang = rmrc.rotation_error(trot, self.plan.rotation)
+        # the cage's roll fitted to the cube's current attitude estimate (it can have moved 10°
+        # since the plan: exp5_1), nearest the plan's roll
+        cage_rot, _ = rmrc.cage_rotation(a, self.plan.rotation[:, 1], self.target_axes,
+                                         self.robot.cubesat_edge / 2)
+        ang = rmrc.rotation_error(trot, cage_rot)
 
-        # depth reference: align laterally first, then advance along the tool axis
+        # depth reference: align laterally first, then advance along the tool axis while the
+        # cage stays clear of the cube (for a target outside the bound the TCP ends at the bound,
+        # which need not be on the cube's axis)
+        clear = self.clearance(q, target) if depth < sv.clear_depth_m and not outside else float("inf")
         d_ref_before = self.d_ref
-        if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad:
+        if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
-        elif lateral > sv.retreat_lateral_m and depth < sv.clear_depth_m:
+        elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < sv.clear_depth_m:
             self.d_ref = min(ap.standoff_m, self.d_ref + sv.retreat_speed_m_s * dt)
 
         goal = aim - self.d_ref * a
@@ -870,7 +1014,7 @@ class CaptureController:
         speed = float(np.linalg.norm(v))
         if speed > sv.max_speed_m_s:
             v *= sv.max_speed_m_s / speed
-        w = rmrc.rotation_rate(trot, self.plan.rotation, sv.axis_gain, sv.max_axis_rate_rad_s)
+        w = rmrc.rotation_rate(trot, cage_rot, sv.axis_gain, sv.max_axis_rate_rad_s)
         res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
                                  speed_limit=self._speed_limit(inp.captured),
                                  joint_limit=self.robot.joint_limit, mode="full")
@@ -881,7 +1025,8 @@ class CaptureController:
             (1 - alpha) * self.rel_speed + alpha * rel_speed
         distance = float(np.linalg.norm(aim - tcp))
         info = {"tcp_error_m": distance, "lateral_m": lateral, "depth_m": depth, "axis_error_rad": ang,
-                "d_ref_m": self.d_ref, "condition": res.condition, "rmrc_status": res.status,
+                "d_ref_m": self.d_ref, "clearance_m": clear, "condition": res.condition,
+                "rmrc_status": res.status,
                 "relative_speed_m_s": self.rel_speed}
 
         # progress / stall (out of reach, limits)

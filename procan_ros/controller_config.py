@@ -87,6 +87,9 @@ class ScanSettings:
     backoff_progress_m: float     # the back-off gaining less than this ...
     backoff_stall_s: float        # ... for this long is blocked: the wrist sweeps from there
     settle_timeout_s: float       # hold still this long at most for a new track to settle (approach.plan_max_std_m)
+    settle_look_after_s: float    # a track still settling after this long: the wrist turns the laser onto the fix
+    settle_look_gain: float       # 1/s (0: the wrist holds too)
+    settle_look_rate_rad_s: float # at most this fast
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,7 @@ class ApproachSettings:
     replan_abort_shift_m: float
     predict_step_s: float
     predict_iterations: int
+    shooting_steps: int                   # 0: off; else the fallback's least-squares steps per path option
     clearance_m: float
     via_tolerance_rad: float
     rotation_cost: float
@@ -132,6 +136,8 @@ class ServoSettings:
     lateral_gate_m: float
     axis_gate_rad: float
     retreat_lateral_m: float
+    advance_clearance_m: float    # the cage keeps this far from the cube to advance ...
+    retreat_clearance_m: float    # ... and backs off below this (inside the clear depth)
     clear_depth_m: float
     advance_speed_m_s: float
     retreat_speed_m_s: float
@@ -317,7 +323,9 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     scan = _build(ScanSettings, s, "scan.",
                   {"joints": joints, "waypoints": waypoints,
                    "rescan_joints": rescan_joints, "rescan_waypoints": rescan_waypoints},
-                  speed_fraction={"positive": True, "upper": 1.0})
+                  speed_fraction={"positive": True, "upper": 1.0},
+                  settle_look_after_s={"nonneg": True}, settle_look_gain={"nonneg": True},
+                  settle_look_rate_rad_s={"nonneg": True})
 
     a = _section(merged, "approach")
     dirs = a.get("directions")
@@ -346,6 +354,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
                       blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
+                      shooting_steps={"nonneg": True, "integer": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True})
 
@@ -353,6 +362,9 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     servo = _build(ServoSettings, v, "servo.",
                    {k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
                    blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0})
+    if servo.retreat_clearance_m > servo.advance_clearance_m:
+        raise ConfigError(f"servo.retreat_clearance_m ({servo.retreat_clearance_m}) must not exceed "
+                          f"servo.advance_clearance_m ({servo.advance_clearance_m})")
     c = _build(CaptureSettings, _section(merged, "capture"), "capture.",
                max_attempts={"positive": True, "integer": True}, velocity_filter_s={"nonneg": True})
     rt = _section(merged, "retract")

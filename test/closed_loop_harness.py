@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Dict, List, Optional
 
 import numpy as np
+import yaml
 from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +44,8 @@ if str(ROOT) not in sys.path:
 
 from procan_ros import dynamics as dyn  # noqa: E402
 from procan_ros.capture_phases import CaptureController, ControlInput, TargetEstimate  # noqa: E402
-from procan_ros.controller_config import ControllerConfig, load_controller_config  # noqa: E402
+from procan_ros.controller_config import ControllerConfig, load_controller_config, parse_controller_config  # noqa: E402
+from procan_ros.resources import config_path  # noqa: E402
 from procan_ros.reach_bound import ReachBound, reach_bound  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
@@ -274,6 +276,19 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
         world.close()
 
 
+def controller_config_with(overrides, preset: Optional[str] = None) -> ControllerConfig:
+    """config/controller.yaml with ``overrides`` ("section.key=value", the value YAML) applied
+    to its common section."""
+    raw = yaml.safe_load(config_path("controller.yaml").read_text())
+    for item in overrides:
+        key, _, value = item.partition("=")
+        section, _, name = key.partition(".")
+        if not name or section not in raw["common"] or name not in raw["common"][section]:
+            raise SystemExit(f"--set {item!r}: no key {key!r} in config/controller.yaml common")
+        raw["common"][section][name] = yaml.safe_load(value)
+    return parse_controller_config(raw, preset, "config/controller.yaml (with --set)")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("scenarios", nargs="*", default=["exp2_1"])
@@ -288,9 +303,13 @@ def main(argv=None) -> int:
     parser.add_argument("--detector", action="store_true",
                         help="... on the detector's boxes in the rendered images")
     parser.add_argument("--trace", type=int, default=0, help="print every Nth cycle")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a key of config/controller.yaml's common section (YAML value)")
     args = parser.parse_args(argv)
+    config = controller_config_with(args.set, args.preset) if args.set else None
     for name in args.scenarios:
-        res = run_scenario(name, preset=args.preset, noise_std=args.noise, time_limit=args.time_limit,
+        res = run_scenario(name, preset=args.preset, config=config, noise_std=args.noise,
+                           time_limit=args.time_limit,
                            trace_every=args.trace, with_orientation=args.orientation,
                            estimator="detector" if args.detector else
                            "range_fusion" if args.range_fusion else "truth")

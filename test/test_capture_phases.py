@@ -214,6 +214,80 @@ def _ramp_lag(controller):
     return max(lags)
 
 
+def _laser_angle(c, q, target):
+    """Angle (rad) between the laser's beam and the line from the laser to ``target``."""
+    pose = dyn.frame_pose(c.model, c.data, q, "laser")
+    return rmrc.axis_angle_error(pose.rotation[:, 0], target - pose.translation)
+
+
+def test_a_track_that_does_not_settle_turns_the_laser_onto_it(controller):
+    """An estimate that stays uncertain (σ twice approach.plan_max_std_m): the arm holds for
+    scan.settle_look_after_s, then only the wrist (j4-j6) moves, turning the laser's beam onto
+    the fix so that the laser can range the cube (exp2: found with the beam off the cube)."""
+    c = fresh(controller)
+    plant = KinematicPlant(c, STOWED)
+    wide = np.eye(3) * (2 * CFG.approach.plan_max_std_m) ** 2
+    start = _laser_angle(c, plant.q, TARGET)
+    outs = []
+    while plant.t < CFG.scan.settle_timeout_s - 0.1:
+        e = plant.estimate()
+        outs.append((plant.t, plant.step(est=TargetEstimate(e.position, wide, e.stamp, True))))
+    assert all(o.phase == "SCAN" and "settling" in o.reason for _, o in outs)
+    assert all(np.all(o.rates == 0.0) for t, o in outs if t < CFG.scan.settle_look_after_s - DT)
+    assert all(np.all(o.rates[:3] == 0.0) for _, o in outs)
+    end = _laser_angle(c, plant.q, TARGET)
+    assert start > 0.5 and end < start - 0.4, (start, end)
+    off = replace(CFG, scan=replace(CFG.scan, settle_look_gain=0.0))
+    held = KinematicPlant(CaptureController(ROBOT, off, HEAVY, reach=REACH), STOWED)
+    for _ in range(len(outs)):
+        e = held.estimate()
+        assert np.all(held.step(est=TargetEstimate(e.position, wide, e.stamp, True)).rates == 0.0)
+
+
+def test_servo_fits_the_cage_to_the_cubes_current_attitude(controller):
+    """The cube's attitude estimate turns 12° about the approach axis after the plan (exp5_1's
+    first estimate was 10° off): the servo rolls the cage with it, so that the cube's silhouette
+    stays inside the cage; the plan's own roll would leave it bigger."""
+    plant, out = _into_servo(controller)
+    a = controller.plan.direction
+    turned = pin.exp3(a * np.radians(12.0)) @ controller.target_axes
+    controller.target_axes = turned
+
+    def silhouette(rot):
+        return ROBOT.cubesat_edge / 2 * np.max(np.abs(rot[:, 1:].T @ turned).sum(axis=1))
+    for _ in range(int(1.0 / DT)):
+        out = plant.step()
+    assert out.phase == "SERVO", out.reason
+    _, rot = rmrc.tcp_pose(controller.model, controller.data, plant.q)
+    fit = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
+    assert silhouette(rot) <= fit + 0.001
+    assert silhouette(controller.plan.rotation) > silhouette(rot) + 0.003
+
+
+def _servo_depths(cfg, seconds=6.0):
+    """Least depth reference (m) the servo reaches from a fresh SERVO entry in ``seconds``."""
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
+    plant, out = _into_servo(c)
+    least = np.inf
+    for _ in range(int(seconds / DT)):
+        out = plant.step()
+        if out.phase not in ("SERVO", "CAPTURE"):
+            break
+        least = min(least, out.info.get("d_ref_m", least))
+    return least, out
+
+
+def test_the_servo_advances_only_while_the_cage_clears_the_cube():
+    """servo.advance_clearance_m: with the cube inside the clear depth the depth reference only
+    advances while the robot keeps that far from the cube (here the fit leaves it 5-9 mm): at the
+    default the servo reaches the capture; asking for 2 cm it stops short of the cube."""
+    least, out = _servo_depths(CFG)
+    assert least == 0.0, out.reason
+    strict = replace(CFG, servo=replace(CFG.servo, advance_clearance_m=0.02, retreat_clearance_m=0.0))
+    least, out = _servo_depths(strict)
+    assert least > CFG.approach.standoff_m - CFG.servo.clear_depth_m, (least, out.reason)
+
+
 def test_servo_feeds_the_depth_ramp_forward():
     """With the ramp's rate fed forward (servo.depth_feedforward) the TCP keeps up with the depth
     reference; a PID alone trails it by about advance_speed / kp (5 cm)."""
@@ -419,9 +493,9 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     candidates = []
     original = c._best_path
 
-    def spy(cands, *args):
+    def spy(cands, *args, **kwargs):
         candidates.extend(cands)
-        return original(cands, *args)
+        return original(cands, *args, **kwargs)
     c._best_path = spy
     try:
         c.make_plan(target, inp)
@@ -433,6 +507,55 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     half = 0.07 - CFG.approach.fit_margin_m
     for a, r, *_ in candidates:
         assert ROBOT.cubesat_edge / 2 * np.max(np.abs(r[:, 1:].T @ c.target_axes).sum(axis=1)) <= half + 1e-9
+
+
+LIGHT = ROBOT.base_mass("light")
+EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front
+
+
+def _light_base_candidate(tilt):
+    """exp2 (the light base, TARGET): the first pre-capture / capture candidate along the +z face
+    normal leant ``tilt`` rad, from EXP2_FOUND."""
+    c = CaptureController(ROBOT, CFG, LIGHT, reach=ReachBound(0.0, 0.56, np.zeros(6), np.zeros(6), LIGHT))
+    q0 = dyn.configuration(joints=EXP2_FOUND)
+    a_w, label = c._direction([0.0, 0.0, 1.0], TARGET, q0, tilt)
+    fit = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
+    cands = c._pose_candidates(a_w, label, TARGET, [EXP2_FOUND], q0[:3], q0[3:7], fit, lambda why: None)
+    assert cands
+    return c, q0, cands[0]
+
+
+def test_for_the_light_base_a_path_end_is_solved_by_shooting():
+    """The light base turns as much as the arm: each fixed-point re-solve of the path's end for
+    the predicted base pose succeeds, yet the path ends 6 cm off the pre-capture pose (the
+    planner rejects that); shooting (approach.shooting_steps) ends on it."""
+    c, q0, (_, r_w, _, pre, _, pre_w) = _light_base_candidate(0.28)
+    limit = ROBOT.velocity_limit
+
+    def end_error(goal):
+        qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, goal), limit)
+        return float(np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w))
+    fixed = c._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
+    assert fixed is not None and end_error(fixed) > CFG.approach.arrive_position_m
+    shot = c._shoot_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
+    assert shot is not None and end_error(shot) < CFG.approach.max_plan_error_m
+
+
+def test_a_capture_leg_the_servo_cannot_follow_is_rejected(controller):
+    """exp2's path along the +z normal leant 16° (arm first) ends on its pre-capture pose, and the
+    capture pose re-solves there, but the servo's straight last leg runs into a singularity (the
+    kinematic plant's servo stalled 16 cm out on that plan): rejected. exp2_1's plan (the heavy
+    base) passes."""
+    c, q0, (a_w, r_w, _, pre, cap, pre_w) = _light_base_candidate(0.28)
+    limit = ROBOT.velocity_limit
+    shot = c._shoot_goal(q0, EXP2_FOUND, "arm first", pre, pre_w, r_w, limit)
+    qf, _, clear, _ = c.simulate_path(q0, c._path("arm first", EXP2_FOUND, shot), limit, TARGET)
+    assert clear > CFG.approach.clearance_m
+    assert not c._servo_line_reaches(qf, TARGET, r_w, limit)
+    assert not c._capture_reachable_after(qf, cap, TARGET, r_w, a_w, limit)
+    plant, _ = _into_servo(controller)
+    assert controller._servo_line_reaches(plant.q, TARGET, controller.plan.rotation, limit)
+
 
 
 def test_untracked_and_too_uncertain_estimates_are_ignored():
