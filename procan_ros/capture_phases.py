@@ -130,7 +130,7 @@ class Plan:
     label: str
     pre_joints: np.ndarray         # rad, IK of the pre-capture pose
     capture_joints: np.ndarray     # rad, IK of the capture pose
-    predicted_rotation: float      # rad, base rotation along the joint-space line (estimate)
+    predicted_rotation: float      # rad, largest base rotation until the capture: the path and the servo's line (prediction)
     score: float
     clearance: float = float("inf")  # m, least distance of the cage/wrist to the cube on the way
     duration: float = 0.0            # s, predicted duration of the joint-space path
@@ -482,7 +482,7 @@ class CaptureController:
         square to the cube's faces) and the capture pose; each joint path option is predicted
         free-floating (:meth:`simulate_path`) and its end re-solved for the predicted base pose;
         paths that bring the tool within ``clearance_m`` of the target centre are rejected; the
-        score is the duration + ``rotation_cost`` × the predicted max base rotation."""
+        score is the duration + ``rotation_cost`` × the predicted max base rotation until the capture."""
         q0 = self._q(inp)
         ap = self.cfg.approach
         joints = np.asarray(inp.joint_position, float)
@@ -632,8 +632,12 @@ class CaptureController:
                         why = "pre-capture pose out of reach once the base has recoiled"
                     elif clear < ap.clearance_m:
                         why = "path clips the cube"
-                    elif not self._capture_reachable_after(qf, cap, target_world, r_w, a_w, limit):
-                        why = "capture pose out of reach once the base has recoiled"
+                    else:
+                        leg_rot = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
+                        if leg_rot is None:
+                            why = "capture pose out of reach once the base has recoiled"
+                        else:   # the base's largest rotation until the capture
+                            rot_max = max(rot_max, leg_rot)
                 if why is not None:
                     reject(why + (" (shooting)" if shoot else ""))
                     if failed is not None:
@@ -679,11 +683,12 @@ class CaptureController:
         ang = float(np.linalg.norm(sol.fun[3:])) / ik.axis_weight_m
         return sol.x if err <= ap.max_plan_error_m and ang <= 0.02 else None
 
-    def _capture_reachable_after(self, q_pre, cap, target_world, r_w, a_w, limit) -> bool:
-        """Whether the capture pose is still reachable, and well-conditioned, from the predicted
-        pre-capture state ``q_pre`` (13,) once the base has recoiled further on the last leg
-        (predicted as the joint line to ``cap``, the capture pose re-solved for where the base
-        ends up), and the servo's straight line there predicted to reach it (:meth:`_servo_line_reaches`)."""
+    def _capture_leg_rotation(self, q_pre, cap, target_world, r_w, a_w, limit) -> Optional[float]:
+        """The base's largest rotation angle (rad, from the world axes) on the last leg from the
+        predicted pre-capture state ``q_pre`` (13,), or None when the capture pose is out of reach
+        or ill-conditioned once the base has recoiled further (the joint line to ``cap``, the
+        capture pose re-solved for where the base ends up) or the servo's straight line there
+        does not reach it (:meth:`_servo_line_rotation`)."""
         ap = self.cfg.approach
         goal = cap
         for _ in range(ap.predict_iterations):
@@ -691,20 +696,21 @@ class CaptureController:
             goal, err, ang = self._ik(goal, target_world, None, rotation=r_w, base=(qf[:3], qf[3:7]),
                                       iterations=30)
             if err > ap.max_plan_error_m or ang > 0.02:
-                return False
+                return None
         if not self._well_conditioned(qf[:3], qf[3:7], goal, a_w):
-            return False
+            return None
         # the re-solve need not converge, and the servo moves the TCP along the approach line,
         # not the joints along a line: where the base turns as much as the arm (the light base)
         # that line can run into a singularity though the joint line's end is reachable
-        return self._servo_line_reaches(q_pre, target_world, r_w, limit)
+        return self._servo_line_rotation(q_pre, target_world, r_w, limit)
 
-    def _servo_line_reaches(self, q_pre, target_world, r_w, limit) -> bool:
-        """Whether the servo's last leg from the predicted pre-capture state ``q_pre`` (13,) —
-        the TCP along a straight line to ``target_world`` at ``servo.advance_speed_m_s``, the cage
-        held at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating) —
-        comes within ``capture.position_tolerance_m`` of it before the RMRC stops (singular, a
-        joint limit) or twice the nominal time has passed."""
+    def _servo_line_rotation(self, q_pre, target_world, r_w, limit) -> Optional[float]:
+        """The servo's last leg predicted from the pre-capture state ``q_pre`` (13,): the TCP
+        along a straight line to ``target_world`` at ``servo.advance_speed_m_s``, the cage held
+        at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating). The
+        base's largest rotation angle (rad, from the world axes) on it, or None when the TCP does
+        not come within ``capture.position_tolerance_m`` before the RMRC stops (singular, a joint
+        limit) or twice the nominal time has passed."""
         ap, sv = self.cfg.approach, self.cfg.servo
         dt = ap.predict_step_s
         q = np.asarray(q_pre, dtype=float).copy()
@@ -712,21 +718,23 @@ class CaptureController:
         length = float(np.linalg.norm(target_world - start))
         nominal = length / sv.advance_speed_m_s
         t = 0.0
+        rot_max = 0.0
         while t < 2.0 * nominal + 1.0:
             tcp, rot = rmrc.tcp_pose(self.model, self.data, q)
+            rot_max = max(rot_max, float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
             if np.linalg.norm(target_world - tcp) < self.cfg.capture.position_tolerance_m:
-                return True
+                return rot_max
             ref = start + (target_world - start) * min(1.0, (t + dt) / nominal)
             v = (ref - tcp) / dt
             w = rmrc.rotation_rate(rot, r_w, sv.axis_gain, sv.max_axis_rate_rad_s)
             res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
                                      speed_limit=limit, joint_limit=self.robot.joint_limit, mode="full")
             if res.scale == 0.0:
-                return False
+                return None
             q = pin.integrate(self.model, q, np.concatenate(
                 [rmrc.base_rate_map(self.model, self.data, q) @ res.rates, res.rates]) * dt)
             t += dt
-        return False
+        return None
 
     def _well_conditioned(self, base_p, base_q, joints, a_w) -> bool:
         """Whether the 6-D task Jacobian (GJM) at this capture configuration keeps

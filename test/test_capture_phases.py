@@ -551,10 +551,10 @@ def test_a_capture_leg_the_servo_cannot_follow_is_rejected(controller):
     shot = c._shoot_goal(q0, EXP2_FOUND, "arm first", pre, pre_w, r_w, limit)
     qf, _, clear, _ = c.simulate_path(q0, c._path("arm first", EXP2_FOUND, shot), limit, TARGET)
     assert clear > CFG.approach.clearance_m
-    assert not c._servo_line_reaches(qf, TARGET, r_w, limit)
-    assert not c._capture_reachable_after(qf, cap, TARGET, r_w, a_w, limit)
+    assert c._servo_line_rotation(qf, TARGET, r_w, limit) is None
+    assert c._capture_leg_rotation(qf, cap, TARGET, r_w, a_w, limit) is None
     plant, _ = _into_servo(controller)
-    assert controller._servo_line_reaches(plant.q, TARGET, controller.plan.rotation, limit)
+    assert controller._servo_line_rotation(plant.q, TARGET, controller.plan.rotation, limit) is not None
 
 
 
