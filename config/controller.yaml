@@ -130,11 +130,6 @@ common:
     replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
-    # When no direction has a plan that way: the end of each path option whose re-solve failed is
-    # solved by shooting (least squares on the predicted end pose; at most this many steps, each
-    # 7 path predictions). The re-solve diverges where the base turns as much as the arm (the
-    # light base: exp2's paths turned it 0.6, then 1.3 rad as the goal moved); 0: no fallback.
-    shooting_steps: 40
     arrive_position_m: 0.02         # pre-capture reached (or the plan's joints reached): hand over to SERVO
     arrive_axis_rad: 0.1
     timeout_s: 25.0

@@ -19,9 +19,7 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   (:class:`procan_ros.cube_clearance.CubeClearance`), that end further than
   ``approach.arrive_position_m`` from the pre-capture pose, or whose capture pose is out of reach
   once the base has recoiled on the last leg (the servo's straight line predicted there too),
-  are rejected; the shortest with the least predicted base rotation wins. When no direction has
-  a plan, the rejected paths' ends are solved by shooting (least squares on the predicted end
-  pose) and a path with the wrist turned to `stowed` first is tried as well. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
+  are rejected; the shortest with the least predicted base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
   normals lean further (``approach.extra_tilts_rad``, each level planned, the best score wins)
   while the cube still fits the cage; ``approach.fallback_tilts_rad`` only when none of those
   is feasible.
@@ -66,7 +64,6 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import pinocchio as pin
-from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
@@ -206,7 +203,6 @@ class CaptureController:
         self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
                                           base_mass)
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
-        self.stowed_joints = robot.pose("stowed")                  # rad; the fallback paths turn the wrist to it
         self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
         self.payload_data = self.payload_model.createData()
         self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
@@ -464,17 +460,9 @@ class CaptureController:
                 ("arm first", [arm_first, goal]), ("elbow first", [elbow_first, goal]),
                 ("turn first", [turn_first, goal])]
 
-    def _fallback_path_options(self, start, goal) -> List[Tuple[str, List[np.ndarray]]]:
-        """Joint-space paths tried only by the shooting fallback: the wrist to `stowed`'s first
-        (the cage turned away from a target it was looking at from close by), then the arm, then
-        the wrist (exp2, the light base: every other path's cage clipped the cube as the arm set off)."""
-        wrist = self.stowed_joints[3:]
-        return [("wrist stowed first", [np.concatenate([start[:3], wrist]),
-                                        np.concatenate([goal[:3], wrist]), goal])]
-
     def _path(self, name: str, start, goal) -> List[np.ndarray]:
         """The waypoints of path option ``name`` from ``start`` to ``goal`` (rad)."""
-        return dict(self._path_options(start, goal) + self._fallback_path_options(start, goal))[name]
+        return dict(self._path_options(start, goal))[name]
 
     def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
         """Choose the approach direction and path (see module doc). For each direction and IK seed:
@@ -515,9 +503,7 @@ class CaptureController:
         # against 0.38 at 8°); the fallback tilts only when none of those is feasible
         levels = [(ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad)] + [(t,) for t in ap.fallback_tilts_rad]
         planned = set()        # a face normal already within a tilt of the line of sight (or facing
-        failed: List[list] = []   # per level: the (candidate, path option) pairs rejected
         for group in levels:   # away) gives the same direction at every level: planned once
-            failed.append([])
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
@@ -533,24 +519,7 @@ class CaptureController:
                     # the solutions nearest to the current joints go on to the path prediction
                     mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
                     candidates += mine[:ap.candidates_per_direction]
-                plan = self._best_path(candidates, q0, joints, target_world, limit, reject,
-                                       failed=failed[-1])
-                if plan is not None and (best is None or plan.score < best.score):
-                    best = plan
-            if best is not None:
-                return best
-        # fallback, level by level: the rejected path options again, their end solved by
-        # shooting, and the fallback path options
-        extra = [name for name, _ in self._fallback_path_options(joints, joints)]
-        for pending in (failed if ap.shooting_steps else []):
-            retry: Dict[int, Tuple[tuple, set]] = {}
-            for cand, name in pending:
-                retry.setdefault(id(cand), (cand, set(extra)))[1].add(name)
-            for cand, names in retry.values():
-                if self.cancel.is_set():
-                    return None
-                plan = self._best_path([cand], q0, joints, target_world, limit, reject, only=names,
-                                       shoot=True)
+                plan = self._best_path(candidates, q0, joints, target_world, limit, reject)
                 if plan is not None and (best is None or plan.score < best.score):
                     best = plan
             if best is not None:
@@ -602,24 +571,13 @@ class CaptureController:
             mine.append((a_w, r_w, label, pre, cap, pre_w))
         return mine
 
-    def _best_path(self, candidates, q0, joints, target_world, limit, reject, failed=None,
-                   only: Optional[set] = None, shoot: bool = False) -> Optional[Plan]:
-        """The best-scoring joint path to one of ``candidates`` (see :meth:`make_plan`); the
-        (candidate, path option) pairs rejected go to ``failed``;
-        ``only``: these path options (names), the fallback ones included; ``shoot``: the
-        path's end solved by :meth:`_shoot_goal` instead of re-solved."""
+    def _best_path(self, candidates, q0, joints, target_world, limit, reject) -> Optional[Plan]:
+        """The best-scoring joint path to one of ``candidates`` (see :meth:`make_plan`)."""
         ap = self.cfg.approach
         best: Optional[Plan] = None
-        for cand in candidates:
-            a_w, r_w, label, pre, cap, pre_w = cand
-            options = self._path_options(joints, pre)
-            if only is not None:
-                options += self._fallback_path_options(joints, pre)
-            for name, _ in options:
-                if only is not None and name not in only:
-                    continue
-                goal = self._shoot_goal(q0, joints, name, pre, pre_w, r_w, limit) if shoot else \
-                    self._resolved_goal(q0, joints, name, pre, pre_w, r_w, limit)
+        for a_w, r_w, label, pre, cap, pre_w in candidates:
+            for name, _ in self._path_options(joints, pre):
+                goal = self._resolved_goal(q0, joints, name, pre, pre_w, r_w, limit)
                 why = None
                 if goal is None:
                     why = "pre-capture pose out of reach once the base has recoiled"
@@ -639,9 +597,7 @@ class CaptureController:
                         else:   # the base's largest rotation until the capture
                             rot_max = max(rot_max, leg_rot)
                 if why is not None:
-                    reject(why + (" (shooting)" if shoot else ""))
-                    if failed is not None:
-                        failed.append((cand, name))
+                    reject(why)
                     continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
@@ -663,25 +619,6 @@ class CaptureController:
                 return None
             goal = sol
         return goal
-
-    def _shoot_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
-        """The end g of path option ``name`` whose free-floating prediction from ``q0`` ends with
-        the TCP at ``pre_w`` (world, m) and the cage at ``r_w``: least squares (scipy, inside the
-        IK's joint limits) on the predicted end pose, from the fixed-base solution ``pre``. None
-        when it ends further than ``approach.max_plan_error_m`` / 0.02 rad off."""
-        ap, ik = self.cfg.approach, self.cfg.ik
-        lim = self.robot.joint_limit - ik.limit_margin_rad
-
-        def residual(g):
-            qf, _, _, _ = self.simulate_path(q0, self._path(name, joints, g), limit)
-            tcp, rot = rmrc.tcp_pose(self.model, self.data, qf)
-            return np.concatenate([tcp - pre_w, ik.axis_weight_m * pin.log3(r_w @ rot.T)])
-        x0 = np.clip(np.asarray(pre, dtype=float), -lim + 1e-6, lim - 1e-6)
-        sol = least_squares(residual, x0, bounds=(-lim, lim), diff_step=1e-3,
-                            max_nfev=ap.shooting_steps, xtol=1e-6)
-        err = float(np.linalg.norm(sol.fun[:3]))
-        ang = float(np.linalg.norm(sol.fun[3:])) / ik.axis_weight_m
-        return sol.x if err <= ap.max_plan_error_m and ang <= 0.02 else None
 
     def _capture_leg_rotation(self, q_pre, cap, target_world, r_w, a_w, limit) -> Optional[float]:
         """The base's largest rotation angle (rad, from the world axes) on the last leg from the

@@ -117,7 +117,6 @@ class ApproachSettings:
     replan_abort_shift_m: float
     predict_step_s: float
     predict_iterations: int
-    shooting_steps: int                   # 0: off; else the fallback's least-squares steps per path option
     clearance_m: float
     via_tolerance_rad: float
     rotation_cost: float
@@ -354,7 +353,6 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
                       blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
-                      shooting_steps={"nonneg": True, "integer": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True})
 

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
@@ -525,31 +526,47 @@ def _light_base_candidate(tilt):
     return c, q0, cands[0]
 
 
-def test_for_the_light_base_a_path_end_is_solved_by_shooting():
-    """The light base turns as much as the arm: each fixed-point re-solve of the path's end for
-    the predicted base pose succeeds, yet the path ends 6 cm off the pre-capture pose (the
-    planner rejects that); shooting (approach.shooting_steps) ends on it."""
-    c, q0, (_, r_w, _, pre, _, pre_w) = _light_base_candidate(0.28)
-    limit = ROBOT.velocity_limit
+def _end_on_pose(c, q0, name, pre, pre_w, r_w, limit):
+    """Test-only: the end of path option ``name`` whose free-floating prediction puts the TCP on
+    ``pre_w`` with the cage at ``r_w`` (least squares on the prediction, from ``pre``)."""
+    lim = ROBOT.joint_limit - CFG.ik.limit_margin_rad
 
-    def end_error(goal):
-        qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, goal), limit)
-        return float(np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w))
+    def residual(g):
+        qf, _, _, _ = c.simulate_path(q0, c._path(name, EXP2_FOUND, g), limit)
+        tcp, rot = rmrc.tcp_pose(c.model, c.data, qf)
+        return np.concatenate([tcp - pre_w, 0.1 * pin.log3(r_w @ rot.T)])
+    sol = least_squares(residual, np.clip(pre, -lim + 1e-6, lim - 1e-6), bounds=(-lim, lim), diff_step=1e-3)
+    assert np.linalg.norm(sol.fun) < 1e-3
+    return sol.x
+
+
+def test_a_path_that_ends_off_its_pre_capture_pose_is_rejected():
+    """The light base turns as much as the arm: each fixed-point re-solve of the path's end for
+    the predicted base pose succeeds, yet the path ends 6 cm off the pre-capture pose. The
+    planner rejects it (it used to plan it and clip, or stall)."""
+    c, q0, cand = _light_base_candidate(0.28)
+    _, r_w, _, pre, _, pre_w = cand
+    limit = ROBOT.velocity_limit
     fixed = c._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
-    assert fixed is not None and end_error(fixed) > CFG.approach.arrive_position_m
-    shot = c._shoot_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
-    assert shot is not None and end_error(shot) < CFG.approach.max_plan_error_m
+    qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, fixed), limit)
+    assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w) > CFG.approach.arrive_position_m
+    rejected = {}
+    assert c._best_path([cand], q0, EXP2_FOUND, TARGET, limit,
+                        lambda why: rejected.__setitem__(why, rejected.get(why, 0) + 1)) is None
+    # every path option ends 6-7 cm off (and within 1 cm of the cube: without the check they
+    # were rejected as clipping, and the last one's clearance was 0.1 mm from passing)
+    assert rejected == {"pre-capture pose out of reach once the base has recoiled": 5}
 
 
 def test_a_capture_leg_the_servo_cannot_follow_is_rejected(controller):
-    """exp2's path along the +z normal leant 16° (arm first) ends on its pre-capture pose, and the
-    capture pose re-solves there, but the servo's straight last leg runs into a singularity (the
-    kinematic plant's servo stalled 16 cm out on that plan): rejected. exp2_1's plan (the heavy
-    base) passes."""
+    """A path along exp2's +z normal leant 16° (arm first) that ends on its pre-capture pose (solved
+    here by least squares): the capture pose re-solves there, but the servo's straight last leg
+    runs into a singularity (the kinematic plant's servo stalled 16 cm out on such a plan):
+    rejected. exp2_1's plan (the heavy base) passes."""
     c, q0, (a_w, r_w, _, pre, cap, pre_w) = _light_base_candidate(0.28)
     limit = ROBOT.velocity_limit
-    shot = c._shoot_goal(q0, EXP2_FOUND, "arm first", pre, pre_w, r_w, limit)
-    qf, _, clear, _ = c.simulate_path(q0, c._path("arm first", EXP2_FOUND, shot), limit, TARGET)
+    end = _end_on_pose(c, q0, "arm first", pre, pre_w, r_w, limit)
+    qf, _, clear, _ = c.simulate_path(q0, c._path("arm first", EXP2_FOUND, end), limit, TARGET)
     assert clear > CFG.approach.clearance_m
     assert c._servo_line_rotation(qf, TARGET, r_w, limit) is None
     assert c._capture_leg_rotation(qf, cap, TARGET, r_w, a_w, limit) is None

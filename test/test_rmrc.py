@@ -233,7 +233,6 @@ def test_presets_load_with_the_study_gains():
     (("common", "scan", "backoff_stall_s"), -1.0, "scan.backoff_stall_s"),
     (("common", "scan", "settle_look_after_s"), -0.3, "scan.settle_look_after_s"),
     (("common", "scan", "settle_look_gain"), "fast", "scan.settle_look_gain"),
-    (("common", "approach", "shooting_steps"), 2.5, "approach.shooting_steps"),
     (("common", "servo", "retreat_clearance_m"), 0.01, "servo.retreat_clearance_m"),
     (("common", "approach", "directions"), [[0, 0, 0]], r"approach.directions\[0\]"),
     (("common", "rmrc", "condition_stop"), 10.0, "condition_stop"),
