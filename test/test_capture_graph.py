@@ -4,6 +4,8 @@ against the study (PROCAN.md §7) and the robot's limits."""
 import numpy as np
 import pytest
 
+from controller_replay import phase_timeline
+from procan_ros.controller_config import load_controller_config
 from procan_ros.graph_runner import GraphRunner, RunOptions
 from procan_ros.robot_config import JOINT_NAMES, load_robot_config
 from procan_ros.scenario import load_scenario
@@ -14,7 +16,9 @@ def capture_run(tmp_path_factory):
     scenario = load_scenario("exp2_1")
     opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=45.0,
                       progress=False)
-    summary = GraphRunner(scenario, tmp_path_factory.mktemp("capture") / "run", opts).run()
+    run_dir = tmp_path_factory.mktemp("capture") / "run"
+    summary = GraphRunner(scenario, run_dir, opts).run()
+    summary["run_dir"] = run_dir
     return scenario, summary
 
 
@@ -38,3 +42,19 @@ def test_limits_hold_in_the_capture_run(capture_run):
     # 100 ms means (the servos chase 15 mrad PWM steps); 5 % for that quantisation
     assert np.all(mean <= robot.velocity_limit * 1.05), mean / robot.velocity_limit
     assert np.all(held <= robot.velocity_limit_payload * 1.05), held / robot.velocity_limit_payload
+
+
+def test_the_runs_controller_decisions_replay_from_its_bag(capture_run):
+    """The controller's recorded inputs, replayed through a fresh core (test/controller_replay.py),
+    give the run's phases at the same cycles until the capture: its decisions are a function of
+    its inputs (so a run's plan can be studied offline from the bag). From the capture on they may
+    lag one cycle: /tool/captured has no stamp, and the bag can hold it after that cycle's state."""
+    _, s = capture_run
+    replayed = phase_timeline(s["run_dir"] / "bag", "exp2_1")
+    assert [p for _, p, _ in replayed] == [p for _, p in s["phases"]]
+    period = load_controller_config().control_period_s
+    for (t, phase, _), (t_run, _) in zip(replayed, s["phases"]):
+        if phase in ("RETRACT", "DONE"):
+            assert 0.0 <= t - t_run <= period + 1e-6, (phase, t, t_run)
+        else:
+            assert abs(t - t_run) < 1e-6, (phase, t, t_run)

@@ -42,6 +42,41 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def estimate_from_message(msg: PoseWithCovarianceStamped, orientation_max_std_rad: float) -> Optional[TargetEstimate]:
+    """``/target/estimate`` → :class:`TargetEstimate` (centre m and covariance m² in
+    ``base_link``, stamp s); the cube's attitude only when its σ (rad, the largest of the
+    rotation block's diagonal) is below ``orientation_max_std_rad``. None for a message with
+    non-finite values or another frame."""
+    p = msg.pose.pose.position
+    o = msg.pose.pose.orientation
+    cov = np.array(msg.pose.covariance, dtype=float).reshape(6, 6) if len(msg.pose.covariance) == 36 else None
+    pos = np.array([p.x, p.y, p.z])
+    stamp = seconds_from_stamp(msg.header.stamp)
+    if cov is None or msg.header.frame_id != "base_link" or not np.all(np.isfinite(pos)) \
+            or not np.all(np.isfinite(cov[:3, :3])) or not math.isfinite(stamp):
+        return None
+    quat = np.array([o.x, o.y, o.z, o.w])
+    rot_std = np.sqrt(np.max(np.diag(cov[3:, 3:])))
+    orientation = quat if np.all(np.isfinite(quat)) and rot_std < orientation_max_std_rad else None
+    return TargetEstimate(pos, cov[:3, :3], stamp, True, orientation)
+
+
+def control_input(joints: JointState, odom: Odometry, estimate: Optional[TargetEstimate], tracking: bool,
+                  captured: bool) -> ControlInput:
+    """One cycle's input from ``/joint_states`` and ``/base/odom`` of a stamp, the latest estimate
+    (its ``tracking`` from ``/target/status``) and ``/tool/captured``."""
+    b = odom.pose.pose
+    if estimate is not None:
+        estimate = TargetEstimate(estimate.position, estimate.covariance, estimate.stamp, tracking,
+                                  estimate.orientation)
+    return ControlInput(
+        time=seconds_from_stamp(joints.header.stamp), joint_position=np.array(joints.position),
+        joint_velocity=np.array(joints.velocity),
+        base_position=np.array([b.position.x, b.position.y, b.position.z]),
+        base_quaternion=np.array([b.orientation.x, b.orientation.y, b.orientation.z, b.orientation.w]),
+        estimate=estimate, captured=captured)
+
+
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
@@ -103,21 +138,12 @@ class ControllerNode(Node):
 
     # --- inputs -------------------------------------------------------------------------------
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        p = msg.pose.pose.position
-        o = msg.pose.pose.orientation
-        cov = np.array(msg.pose.covariance, dtype=float).reshape(6, 6) if len(msg.pose.covariance) == 36 else None
-        pos = np.array([p.x, p.y, p.z])
-        stamp = seconds_from_stamp(msg.header.stamp)
-        if cov is None or msg.header.frame_id != "base_link" or not np.all(np.isfinite(pos)) \
-                or not np.all(np.isfinite(cov[:3, :3])) or not math.isfinite(stamp):
+        est = estimate_from_message(msg, self.core.cfg.estimate.orientation_max_std_rad)
+        if est is None:
             self.counts["estimates_rejected"] += 1
             self._warn("estimates_rejected", "/target/estimate dropped: needs finite values in base_link")
             return
-        quat = np.array([o.x, o.y, o.z, o.w])
-        rot_std = np.sqrt(np.max(np.diag(cov[3:, 3:])))
-        trusted = self.core.cfg.estimate.orientation_max_std_rad
-        orientation = quat if np.all(np.isfinite(quat)) and rot_std < trusted else None
-        self.estimate = TargetEstimate(pos, cov[:3, :3], stamp, True, orientation)
+        self.estimate = est
         self.counts["estimates"] += 1
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
@@ -153,15 +179,7 @@ class ControllerNode(Node):
                 self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in self.last_out.rates]))
             return
         self.last_step_stamp = t
-        b = self.odom.pose.pose
-        est = self.estimate
-        if est is not None:
-            est = TargetEstimate(est.position, est.covariance, est.stamp, self.tracking, est.orientation)
-        inp = ControlInput(
-            time=t, joint_position=np.array(self.joints.position), joint_velocity=np.array(self.joints.velocity),
-            base_position=np.array([b.position.x, b.position.y, b.position.z]),
-            base_quaternion=np.array([b.orientation.x, b.orientation.y, b.orientation.z, b.orientation.w]),
-            estimate=est, captured=self.captured)
+        inp = control_input(self.joints, self.odom, self.estimate, self.tracking, self.captured)
         t0 = time.monotonic()
         out = self.core.step(inp)
         self.step_ms.append(1e3 * (time.monotonic() - t0))
