@@ -236,6 +236,7 @@ class CaptureController:
         self.backoff_best: Optional[Tuple[float, float]] = None   # (farthest distance m, when)
         self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
+        self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
         self.attempts = 0
@@ -886,6 +887,17 @@ class CaptureController:
         return rates, info
 
     # SERVO / CAPTURE ----------------------------------------------------
+    def _cage_fit(self) -> np.ndarray:
+        """The cage's rotation (world) for the plan's approach direction, its roll fitted to the
+        cube's current attitude estimate (it can have moved 10° since the plan: exp5_1), nearest
+        the plan's roll; recomputed only when that estimate changes."""
+        key = (self.plan.direction.tobytes(), self.plan.rotation.tobytes(), self.target_axes.tobytes())
+        if self.cage_fit is None or self.cage_fit[0] != key:
+            rot, _ = rmrc.cage_rotation(self.plan.direction, self.plan.rotation[:, 1], self.target_axes,
+                                        self.robot.cubesat_edge / 2)
+            self.cage_fit = (key, rot)
+        return self.cage_fit[1]
+
     def _servo(self, inp, q, qd, rot, problem):
         now = inp.time
         sv, cp, ap = self.cfg.servo, self.cfg.capture, self.cfg.approach
@@ -923,10 +935,7 @@ class CaptureController:
         to_target = aim - tcp
         depth = float(np.dot(to_target, a))
         lateral = float(np.linalg.norm(to_target - depth * a))
-        # the cage's roll fitted to the cube's current attitude estimate (it can have moved 10°
-        # since the plan: exp5_1), nearest the plan's roll
-        cage_rot, _ = rmrc.cage_rotation(a, self.plan.rotation[:, 1], self.target_axes,
-                                         self.robot.cubesat_edge / 2)
+        cage_rot = self._cage_fit()
         ang = rmrc.rotation_error(trot, cage_rot)
 
         # depth reference: align laterally first, then advance along the tool axis while the
