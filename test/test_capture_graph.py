@@ -58,3 +58,25 @@ def test_the_runs_controller_decisions_replay_from_its_bag(capture_run):
             assert 0.0 <= t - t_run <= period + 1e-6, (phase, t, t_run)
         else:
             assert abs(t - t_run) < 1e-6, (phase, t, t_run)
+
+
+@pytest.fixture(scope="module")
+def exp5_1_run(tmp_path_factory):
+    scenario = load_scenario("exp5_1")
+    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=40.0,
+                      progress=False)
+    return scenario, GraphRunner(scenario, tmp_path_factory.mktemp("exp5_1") / "run", opts).run()
+
+
+def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
+    """exp5_1 (the cube 0.25 m from the stowed camera, the study's 59.0 s capture) with the whole
+    graph: found from the scan's look-out, captured without touching the cube in under half the
+    study's time (13.5-13.6 s on 2026-12-13; a quarter is 14.75 s), stowed with it."""
+    scenario, s = exp5_1_run
+    assert s["error"] is None
+    assert s["captured"] and s["final_phase"] == "DONE", (s["final_phase"], s.get("final_reason"))
+    assert s["time_to_capture_s"] <= 0.5 * scenario.study["time_s"]
+    assert s["collisions"] == 0
+    approach = next(t for t, p in s["phases"] if p == "APPROACH")
+    assert approach > 6.0                           # after the rise to the look-out
+    assert max(s["base_attitude_max_until_capture_rad"].values()) < scenario.study["attitude_max_rad"]
