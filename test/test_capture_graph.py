@@ -46,18 +46,18 @@ def test_limits_hold_in_the_capture_run(capture_run):
 
 def test_the_runs_controller_decisions_replay_from_its_bag(capture_run):
     """The controller's recorded inputs, replayed through a fresh core (test/controller_replay.py),
-    give the run's phases at the same cycles until the capture: its decisions are a function of
-    its inputs (so a run's plan can be studied offline from the bag). From the capture on they may
-    lag one cycle: /tool/captured has no stamp, and the bag can hold it after that cycle's state."""
+    give the run's phases, the same plan, within a cycle: its decisions are a function of its
+    inputs (so a run's plan can be studied offline from the bag). Within a cycle: the summary's
+    phase times are the bag's receive stamps of /controller/phase, and /tool/captured has no
+    stamp (the bag can hold it after that cycle's state)."""
     _, s = capture_run
     replayed = phase_timeline(s["run_dir"] / "bag", "exp2_1")
     assert [p for _, p, _ in replayed] == [p for _, p in s["phases"]]
     period = load_controller_config().control_period_s
     for (t, phase, _), (t_run, _) in zip(replayed, s["phases"]):
-        if phase in ("RETRACT", "DONE"):
-            assert 0.0 <= t - t_run <= period + 1e-6, (phase, t, t_run)
-        else:
-            assert abs(t - t_run) < 1e-6, (phase, t, t_run)
+        assert abs(t - t_run) <= period + 1e-6, (phase, t, t_run)
+    approach = next(reason for _, phase, reason in replayed if phase == "APPROACH")
+    assert f"phase APPROACH: {approach}" in (s["run_dir"] / "logs" / "commander.log").read_text()
 
 
 @pytest.fixture(scope="module")
