@@ -19,10 +19,10 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   (:class:`procan_ros.cube_clearance.CubeClearance`), that end further than
   ``approach.arrive_position_m`` from the pre-capture pose, or whose capture pose is out of reach
   once the base has recoiled on the last leg (the servo's straight line predicted there too),
-  are rejected; the shortest with the least predicted base rotation wins. Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the
-  normals lean further (``approach.extra_tilts_rad``, each level planned, the best score wins)
-  while the cube still fits the cage; ``approach.fallback_tilts_rad`` only when none of those
-  is feasible.
+  are rejected; the shortest with the least predicted base rotation until the capture wins.
+  Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the normals lean further
+  (``approach.extra_tilts_rad``, each level planned, the best score wins) while the cube still
+  fits the cage; ``approach.fallback_tilts_rad`` only when none of those is feasible.
   The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
   poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
@@ -127,7 +127,7 @@ class Plan:
     label: str
     pre_joints: np.ndarray         # rad, IK of the pre-capture pose
     capture_joints: np.ndarray     # rad, IK of the capture pose
-    predicted_rotation: float      # rad, largest base rotation until the capture: the path and the servo's line (prediction)
+    predicted_rotation: float      # rad, largest base rotation until the capture (path + servo line, predicted)
     score: float
     clearance: float = float("inf")  # m, least distance of the cage/wrist to the cube on the way
     duration: float = 0.0            # s, predicted duration of the joint-space path
@@ -801,6 +801,7 @@ class CaptureController:
         jac = dyn.generalized_jacobian(self.model, self.data, q, "laser")[3:, 3:]
         lam2 = self.cfg.rmrc.damping_max ** 2
         rates[3:] = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(3), omega)
+        # through the joint-space limiter (gain 1 on a goal one second ahead: the rates themselves)
         return rmrc.joint_space_rates(q[7:], q[7:] + rates, self._speed_limit(captured),
                                       self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,
                                       self.cfg.rmrc.limit_stop_margin_rad)
