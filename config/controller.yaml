@@ -97,7 +97,8 @@ common:
     # onto the fix, so that the laser ranges the cube. From the view it was found in the beam can
     # miss it, and the depth then rests on the box size alone (exp2: σ 12-20 mm and 1.9 cm off
     # after the whole settle; with the look: 3 mm off, σ 5 mm, 0.14 s later). Tracks that settle
-    # at once (exp2_1, exp3: 0.1-0.15 s) keep the view they were found in, and their plans.
+    # at once (exp2_1, exp3: 0.1-0.15 s) keep the view they were found in, and their plans. The
+    # cage turns with the view: the look stops short of approach.clearance_m from the cube.
     settle_look_after_s: 0.3
     settle_look_gain: 2.0
     settle_look_rate_rad_s: 0.5

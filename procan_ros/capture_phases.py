@@ -790,7 +790,8 @@ class CaptureController:
         """Wrist rates (rad/s; j1-j3 held) turning the laser's beam (its +x) onto ``target_world``
         (m, world): ``scan.settle_look_gain`` × the angle, at most ``scan.settle_look_rate_rad_s``,
         through the laser frame's GJM angular rows for j4-j6 (damped least squares), within the
-        speed and joint-limit caps."""
+        speed and joint-limit caps; zero where that would bring the robot within
+        ``approach.clearance_m`` of the cube there."""
         sc = self.cfg.scan
         rates = np.zeros(N_JOINTS)
         if sc.settle_look_gain <= 0.0 or target_world is None:
@@ -802,9 +803,16 @@ class CaptureController:
         lam2 = self.cfg.rmrc.damping_max ** 2
         rates[3:] = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(3), omega)
         # through the joint-space limiter (gain 1 on a goal one second ahead: the rates themselves)
-        return rmrc.joint_space_rates(q[7:], q[7:] + rates, self._speed_limit(captured),
-                                      self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,
-                                      self.cfg.rmrc.limit_stop_margin_rad)
+        rates = rmrc.joint_space_rates(q[7:], q[7:] + rates, self._speed_limit(captured),
+                                       self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,
+                                       self.cfg.rmrc.limit_stop_margin_rad)
+        # the cage turns with the view: not into a cube close by (approach.clearance_m, looking
+        # approach.predict_step_s ahead)
+        ahead = q.copy()
+        ahead[7:] = q[7:] + rates * self.cfg.approach.predict_step_s
+        if self.clearance(ahead, target_world) < self.cfg.approach.clearance_m:
+            return np.zeros(N_JOINTS)
+        return rates
 
     def _hold_or_scan(self, inp, problem) -> Tuple[np.ndarray, dict]:
         """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump)."""

@@ -245,6 +245,25 @@ def test_a_track_that_does_not_settle_turns_the_laser_onto_it(controller):
         assert np.all(held.step(est=TargetEstimate(e.position, wide, e.stamp, True)).rates == 0.0)
 
 
+def test_the_look_does_not_turn_the_cage_into_a_cube_close_by(controller):
+    """A cube close in front of the stowed cage ([0.3, 0.2, 0.2]): the look at the unsettled track
+    turns the wrist, but stops while the robot is still approach.clearance_m from the cube (the
+    unguarded look went 1.3 cm into it)."""
+    c = fresh(controller)
+    target = np.array([0.3, 0.2, 0.2])
+    plant = KinematicPlant(c, STOWED, target=target)
+    wide = np.eye(3) * (2 * CFG.approach.plan_max_std_m) ** 2
+    least, moved = np.inf, 0.0
+    while plant.t < CFG.scan.settle_timeout_s - 0.1:
+        e = plant.estimate()
+        out = plant.step(est=TargetEstimate(e.position, wide, e.stamp, True))
+        assert out.phase == "SCAN"
+        least = min(least, c.clearance(plant.q, target))
+        moved = max(moved, float(np.abs(out.rates).max()))
+    assert moved > 0.1
+    assert least >= CFG.approach.clearance_m, least
+
+
 def test_servo_fits_the_cage_to_the_cubes_current_attitude(controller):
     """The cube's attitude estimate turns 12° about the approach axis after the plan (exp5_1's
     first estimate was 10° off): the servo rolls the cage with it, so that the cube's silhouette
