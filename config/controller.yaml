@@ -122,11 +122,7 @@ common:
     extra_tilts_rad: [0.21, 0.28]
     fallback_tilts_rad: [0.35]
     fit_margin_m: 0.006
-    # Pre-capture TCP this far before the target centre: the cage mouth (6.4 cm past the TCP) is
-    # then 7.6 cm from it, clear of a cube leant 16° (6.2 cm half extent along the tool axis).
-    # 0.16 until 2026-12-13: the shorter servo leg turns the base less (whole graph: exp2_1 0.18
-    # rad against 0.21, exp5_1 0.38 against 0.42 until the capture) and captures sooner.
-    standoff_m: 0.14
+    standoff_m: 0.16                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
     speed_fraction: 0.95
     cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint

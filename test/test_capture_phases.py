@@ -305,7 +305,7 @@ def test_the_servo_advances_only_while_the_cage_clears_the_cube():
     assert least == 0.0, out.reason
     strict = replace(CFG, servo=replace(CFG.servo, advance_clearance_m=0.02, retreat_clearance_m=0.0))
     least, out = _servo_depths(strict)
-    assert least > 0.1, (least, out.reason)       # stopped with the cube still at the mouth
+    assert least > CFG.approach.standoff_m - CFG.servo.clear_depth_m, (least, out.reason)
 
 
 def test_servo_feeds_the_depth_ramp_forward():
