@@ -424,7 +424,7 @@ class CaptureController:
         caps = frac * np.asarray(speed_limit, dtype=float)
         model, data = (self.payload_model, self.payload_data) if payload else (self.model, self.data)
         q = np.asarray(q0, dtype=float).copy()
-        rot_max = float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix())))
+        rot_max = rmrc.base_rotation_angle(q)
         checked = held_clearance or target_world is not None
 
         def clearance(q):
@@ -438,12 +438,9 @@ class CaptureController:
                 if t_left < 1e-4:
                     break
                 step = min(dt, t_left)
-                rates = diff / t_left
-                v = np.concatenate([rmrc.base_rate_map(model, data, q) @ rates, rates])
-                q = pin.integrate(model, q, v * step)
+                q = rmrc.free_floating_step(model, data, q, diff / t_left, step)
                 duration += step
-                rot_max = max(rot_max, float(np.linalg.norm(
-                    pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
+                rot_max = max(rot_max, rmrc.base_rotation_angle(q))
                 if checked:
                     clear = min(clear, clearance(q))
         return q, rot_max, clear, duration
@@ -659,7 +656,7 @@ class CaptureController:
         rot_max = 0.0
         while t < 2.0 * nominal + 1.0:
             tcp, rot = rmrc.tcp_pose(self.model, self.data, q)
-            rot_max = max(rot_max, float(np.linalg.norm(pin.log3(pin.Quaternion(q[3:7]).toRotationMatrix()))))
+            rot_max = max(rot_max, rmrc.base_rotation_angle(q))
             if np.linalg.norm(target_world - tcp) < self.cfg.capture.position_tolerance_m:
                 return rot_max
             ref = start + (target_world - start) * min(1.0, (t + dt) / nominal)
@@ -669,8 +666,7 @@ class CaptureController:
                                      speed_limit=limit, joint_limit=self.robot.joint_limit, mode="full")
             if res.scale == 0.0:
                 return None
-            q = pin.integrate(self.model, q, np.concatenate(
-                [rmrc.base_rate_map(self.model, self.data, q) @ res.rates, res.rates]) * dt)
+            q = rmrc.free_floating_step(self.model, self.data, q, res.rates, dt)
             t += dt
         return None
 

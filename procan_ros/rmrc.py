@@ -83,6 +83,18 @@ def base_rate_map(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     return -np.linalg.solve(h_b, h_bm)
 
 
+def free_floating_step(model: pin.Model, data: pin.Data, q, rates, dt: float) -> np.ndarray:
+    """``q`` (13,) after ``dt`` s of joint ``rates`` (rad/s) with the base following the
+    zero-momentum reaction (:func:`base_rate_map`; Pinocchio ``integrate`` on the free-flyer)."""
+    rates = np.asarray(rates, dtype=float)
+    return pin.integrate(model, q, np.concatenate([base_rate_map(model, data, q) @ rates, rates]) * dt)
+
+
+def base_rotation_angle(q) -> float:
+    """Angle (rad) of the base's rotation from the world axes in the configuration ``q`` (13,)."""
+    return float(np.linalg.norm(pin.log3(pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix())))
+
+
 def cross3(a, b) -> np.ndarray:
     """a × b of two 3-vectors (np.cross is ~10× slower on single vectors; the IK calls it a lot)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

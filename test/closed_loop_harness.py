@@ -44,8 +44,8 @@ if str(ROOT) not in sys.path:
 
 from procan_ros import dynamics as dyn  # noqa: E402
 from procan_ros.capture_phases import CaptureController, ControlInput, TargetEstimate  # noqa: E402
-from procan_ros.controller_config import ControllerConfig, load_controller_config, parse_controller_config  # noqa: E402
-from procan_ros.resources import config_path  # noqa: E402
+from procan_ros.controller_config import (ControllerConfig, load_controller_config,  # noqa: E402
+                                         load_controller_yaml, parse_controller_config)
 from procan_ros.reach_bound import ReachBound, reach_bound  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
@@ -279,7 +279,7 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
 def controller_config_with(overrides, preset: Optional[str] = None) -> ControllerConfig:
     """config/controller.yaml with ``overrides`` ("section.key=value", the value YAML) applied
     to its common section."""
-    raw = yaml.safe_load(config_path("controller.yaml").read_text())
+    raw = load_controller_yaml()
     for item in overrides:
         key, _, value = item.partition("=")
         section, _, name = key.partition(".")
