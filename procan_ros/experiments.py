@@ -57,6 +57,7 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
         "energy_mah": summary.get("energy_mah"), "energy_j": summary.get("energy_j"),
         "reach_margin_m": summary.get("reach_margin_m"),
         "final_tcp_error_m": summary.get("final_tcp_error_m"),
+        "self_overlap_m": summary.get("self_overlap_m"),
         "outcome": outcome,
         "study": study,
     }
@@ -69,8 +70,8 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
 def markdown_table(rows: Sequence[Dict]) -> str:
     """Ours beside the study's, one scenario per row pair."""
     head = ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
-            "| max attitude (rad, axis) | until capture | energy | reach margin (m) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|\n")
+            "| max attitude (rad, axis) | until capture | energy | reach margin (m) | arm into itself or the base (cm) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         s = r["study"] or {}
@@ -83,14 +84,14 @@ def markdown_table(rows: Sequence[Dict]) -> str:
             f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
             f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc} "
             f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
-            f"| {_f(r['reach_margin_m'], '+.3f')} |")
+            f"| {_f(r['reach_margin_m'], '+.3f')} | {_f(r.get('self_overlap_m'), '.1f', 100)} |")
         sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
         lines.append(
             f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
             f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''} "
             f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()} "
             f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} | (run ends there) "
-            f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | |")
+            f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | | |")
     return head + "\n".join(lines) + "\n"
 
 

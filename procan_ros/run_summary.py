@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 from procan_ros import dynamics as dyn
 from procan_ros.bag_io import open_reader
 from procan_ros.nodes.node_runtime import message_class, seconds_from_stamp
-from procan_ros.robot_config import JOINT_NAMES
+from procan_ros.robot_config import JOINT_NAMES, load_robot_config
+from procan_ros.self_clearance import SelfClearance
 
 TOPICS = ["/joint_states", "/base/odom", "/target/ground_truth", "/tool/captured", "/power/battery",
           "/controller/phase", "/diagnostics", "/clock"]
@@ -85,6 +86,15 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         t, pos = t[order], pos[order]
         keep = np.concatenate([[True], np.diff(t) > 0])  # t = 0 is offered again until the loop closes
         t, pos = t[keep], pos[keep]
+        # the world does not simulate the arm's contact with itself: how far its collision boxes
+        # went into the base or the upper arm beyond their overlap at the stowed fold
+        if len(pos):
+            clearance = SelfClearance(dyn.build_model())
+            depth, at, pair = clearance.overlap_beyond(pos[:, :len(JOINT_NAMES)],
+                                                       load_robot_config().pose("stowed"))
+            summary["self_overlap_m"] = depth
+            summary["self_overlap_pair"] = list(pair) if pair else None
+            summary["self_overlap_time_s"] = round(float(t[at]), 3) if pair else None
         held_from = captured_times[0] if captured_times else None
         mean_rate = _windowed_rate(t, pos, 0.1)
         if mean_rate is not None:

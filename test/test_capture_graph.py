@@ -30,6 +30,10 @@ def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
     assert s["final_tcp_error_m"] < 0.03           # the CubeSat is held at the TCP, stowed
     assert s["collisions"] == 0                     # no clip, no push
     assert s["reach_margin_m"] > 0                  # reported, and the target is inside the bound
+    # the world does not simulate the arm's contact with itself: measured from the joint states,
+    # no box goes more than 1.5 cm deeper into the base than at the stowed fold (0.9 cm measured,
+    # the front sweep; exp3's approach took the cage 10.8 cm in)
+    assert s["self_overlap_m"] < 0.015, (s["self_overlap_m"], s["self_overlap_pair"], s["self_overlap_time_s"])
 
 
 def test_limits_hold_in_the_capture_run(capture_run):
