@@ -55,12 +55,13 @@ class SelfClearance:
         return np.array([r.min_distance for r in self.geom_data.distanceResults])
 
     def overlap_beyond(self, joint_positions, reference_joints) -> Tuple[float, int, Optional[Tuple[str, str]]]:
-        """The deepest a pair goes into each other over ``joint_positions`` (k, 6) (rad) beyond
+        """The deepest a pair goes into each other over ``joint_positions`` (k, 6) (rad, j1..j6) beyond
         its overlap at ``reference_joints`` (6,) (0 for a pair clear there): (depth m ≥ 0, the
         index into ``joint_positions`` where it is deepest, the pair's names, None when 0)."""
-        ref = np.minimum(0.0, self.distances(dyn.configuration(joints=np.asarray(reference_joints, float))))
+        reference = np.asarray(reference_joints, dtype=float)
+        ref = np.minimum(0.0, self.distances(dyn.configuration(joints=reference)))
         best, at, pair = 0.0, 0, None
-        for k, joints in enumerate(np.asarray(joint_positions, dtype=float).reshape(-1, 6)):
+        for k, joints in enumerate(np.asarray(joint_positions, dtype=float).reshape(-1, reference.size)):
             beyond = ref - self.distances(dyn.configuration(joints=joints))
             i = int(np.argmax(beyond))
             if beyond[i] > best:
