@@ -67,7 +67,7 @@ def parse_overrides(items) -> dict:
 def _print_summary(summary: dict) -> None:
     keys = ("scenario", "captured", "time_to_capture_s", "final_tcp_error_m", "base_displacement_max_m",
             "base_attitude_max_rad", "joint_torque_max_nm", "joint_speed_max_rad_s", "energy_mah",
-            "energy_j", "collisions", "sim_time_s", "wall_time_s", "final_phase", "error")
+            "energy_j", "collisions", "self_overlap_m", "sim_time_s", "wall_time_s", "final_phase", "error")
     for k in keys:
         if k in summary:
             v = summary[k]
