@@ -122,7 +122,16 @@ common:
     extra_tilts_rad: [0.21, 0.28]
     fallback_tilts_rad: [0.35]
     fit_margin_m: 0.006
-    standoff_m: 0.16                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
+    standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
+    # then these, in order, each only when no plan is feasible at the one before: the shorter
+    # straight servo leg turns the base less, but from some find poses nothing clears the cube
+    # at 14 cm (exp2_1's earliest, ground-truth stand-in: 30 paths clipped)
+    fallback_standoffs_m: [0.16]
+    # The first standoff only for a transit predicted within standoff_max_transit_s: a longer one
+    # drifts further from its free-floating prediction (exp3's 6.7 s transit, J1 turning 3.3 rad,
+    # touched the cube at 14 cm in the whole graph and lost the track in another run; exp2_1's
+    # 2.5 s and exp5_1's 1.3 s arrive as predicted). The rejection falls through to the fallback.
+    standoff_max_transit_s: 4.0
     gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
     speed_fraction: 0.95
     cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint

@@ -132,6 +132,7 @@ class Plan:
     clearance: float = float("inf")  # m, least distance of the cage/wrist to the cube on the way
     duration: float = 0.0            # s, predicted duration of the joint-space path
     via: List[np.ndarray] = field(default_factory=list)  # joint waypoints before pre_joints
+    standoff: float = 0.16           # m, the pre-capture TCP this far before the target centre
 
 
 @dataclass
@@ -500,20 +501,24 @@ class CaptureController:
         # lean can keep the arm more upright and turn the base less: exp2_1 0.29 rad at 16°
         # against 0.38 at 8°); the fallback tilts only when none of those is feasible
         levels = [(ap.max_tilt_rad,) + tuple(ap.extra_tilts_rad)] + [(t,) for t in ap.fallback_tilts_rad]
+        # the next standoff only when no tilt level is feasible at the one before (14 cm: a
+        # shorter straight servo leg turns the base less; 16 cm where nothing clears the cube)
+        stages = [(standoff, group) for standoff in (ap.standoff_m,) + tuple(ap.fallback_standoffs_m)
+                  for group in levels]
         planned = set()        # a face normal already within a tilt of the line of sight (or facing
-        for group in levels:   # away) gives the same direction at every level: planned once
+        for standoff, group in stages:   # away) gives the same direction at every level: planned once
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
                     if self.cancel.is_set():             # the background planner is closing
                         return None
                     a_w, label = self._direction(spec, target_world, q0, tilt)
-                    key = tuple(np.round(a_w, 12))
+                    key = tuple(np.round(a_w, 12)) + (standoff,)
                     if key in planned:
                         continue
                     planned.add(key)
                     mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
-                                                 fit_half, reject)
+                                                 fit_half, standoff, reject)
                     # the solutions nearest to the current joints go on to the path prediction
                     mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
                     candidates += mine[:ap.candidates_per_direction]
@@ -532,12 +537,14 @@ class CaptureController:
             return True, self.make_plan(target_world, inp)
         return self.planner.poll(self, (self.phase, self.phase_since), target_world, inp)
 
-    def _pose_candidates(self, a_w, label, target_world, seeds, base_p, base_q, fit_half, reject):
+    def _pose_candidates(self, a_w, label, target_world, seeds, base_p, base_q, fit_half, standoff,
+                         reject):
         """Pre-capture and capture poses (fixed-base IK from each seed, base at (base_p, base_q))
         for the approach direction ``a_w``: (a_w, cage rotation, label, pre joints, capture
-        joints, pre-capture TCP position) per distinct feasible solution."""
+        joints, pre-capture TCP position ``standoff`` m before the target) per distinct feasible
+        solution."""
         ap = self.cfg.approach
-        pre_w = target_world - ap.standoff_m * a_w
+        pre_w = target_world - standoff * a_w
         found: List[np.ndarray] = []
         mine = []
         for seed in seeds:
@@ -588,6 +595,11 @@ class CaptureController:
                         why = "pre-capture pose out of reach once the base has recoiled"
                     elif clear < ap.clearance_m:
                         why = "path clips the cube"
+                    elif (ap.fallback_standoffs_m and duration > ap.standoff_max_transit_s
+                          and abs(np.linalg.norm(target_world - pre_w) - ap.standoff_m) < 1e-9):
+                        # a long transit drifts from its free-floating prediction: it keeps the
+                        # fallback standoff's margin (exp3's 6.7 s at 14 cm touched the cube)
+                        why = "transit too long for the first standoff"
                     else:
                         leg_rot = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
                         if leg_rot is None:
@@ -599,9 +611,11 @@ class CaptureController:
                     continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
-                    best = Plan(a_w, r_w, f"{label} ({name})", goal, cap, rot_max, score,
+                    standoff = float(np.linalg.norm(target_world - pre_w))
+                    other = "" if abs(standoff - ap.standoff_m) < 1e-9 else f", {standoff * 100:.0f} cm standoff"
+                    best = Plan(a_w, r_w, f"{label} ({name}{other})", goal, cap, rot_max, score,
                                 clearance=clear, duration=duration,
-                                via=[np.asarray(w) for w in path[:-1]])
+                                via=[np.asarray(w) for w in path[:-1]], standoff=standoff)
         return best
 
     def _resolved_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
@@ -868,7 +882,7 @@ class CaptureController:
                                                            f"approach along {plan.label}"))
             self.plan_target = target.copy()
         a = self.plan.direction
-        pre_w = target - ap.standoff_m * a
+        pre_w = target - self.plan.standoff * a
         tcp, trot = rmrc.tcp_pose(self.model, self.data, q)
         err = float(np.linalg.norm(pre_w - tcp))
         ang = rmrc.rotation_error(trot, self.plan.rotation)
@@ -880,7 +894,7 @@ class CaptureController:
         at_goal = not self.plan.via and np.max(np.abs(joints - self.plan.pre_joints)) < ap.via_tolerance_rad
         if (err < ap.arrive_position_m and ang < ap.arrive_axis_rad) or at_goal:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
-            self.d_ref = ap.standoff_m
+            self.d_ref = self.plan.standoff
             self.pid.reset()
             self.rel_speed = None
             return self._servo(inp, q, qd, rot, problem)
@@ -905,7 +919,7 @@ class CaptureController:
 
     def _servo(self, inp, q, qd, rot, problem):
         now = inp.time
-        sv, cp, ap = self.cfg.servo, self.cfg.capture, self.cfg.approach
+        sv, cp = self.cfg.servo, self.cfg.capture
         dt = self.cfg.control_period_s if self.last_time is None else \
             float(np.clip(now - self.last_time, 1e-4, 2 * self.cfg.control_period_s))
         age = self._fix_age(now)
@@ -951,7 +965,7 @@ class CaptureController:
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
         elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < sv.clear_depth_m:
-            self.d_ref = min(ap.standoff_m, self.d_ref + sv.retreat_speed_m_s * dt)
+            self.d_ref = min(self.plan.standoff, self.d_ref + sv.retreat_speed_m_s * dt)
 
         goal = aim - self.d_ref * a
         axes = approach_axes(a)
@@ -1021,7 +1035,7 @@ class CaptureController:
                                                     f"TCP error {distance * 100:.1f} cm")
             else:
                 self.dwell_since = None
-                self.reason = "advancing" if self.d_ref < ap.standoff_m else "aligning laterally"
+                self.reason = "advancing" if self.d_ref < self.plan.standoff else "aligning laterally"
         elif self.phase == Phase.CAPTURE and now - self.close_time > cp.close_timeout_s:
             self.tool_close = False
             self.dwell_since = None

@@ -100,6 +100,8 @@ class ApproachSettings:
     fallback_tilts_rad: Tuple[float, ...] # larger still, in order, only when none of those is feasible
     fit_margin_m: float                   # the cube's silhouette keeps this far inside the cage
     standoff_m: float
+    fallback_standoffs_m: Tuple[float, ...]  # in order, each only when nothing is feasible at the one before
+    standoff_max_transit_s: float         # standoff_m only for a transit predicted within this (with fallbacks)
     gain: float
     speed_fraction: float
     arrive_position_m: float
@@ -338,15 +340,17 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     def tilt_list(key):
         value = a.get(key)
         if not isinstance(value, list):
-            raise ConfigError(f"approach.{key} must be a list of angles (rad), got {value!r}")
+            raise ConfigError(f"approach.{key} must be a list of positive numbers, got {value!r}")
         return tuple(_vec(f"approach.{key}", value, len(value), positive=True)) if value else ()
     extra, fallback = tilt_list("extra_tilts_rad"), tilt_list("fallback_tilts_rad")
+    standoffs = tilt_list("fallback_standoffs_m")
     tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
         raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "
                           f"approach.max_tilt_rad, got {list(tilts)}")
     approach = _build(ApproachSettings, a, "approach.",
                       {"directions": parsed_dirs, "extra_tilts_rad": extra, "fallback_tilts_rad": fallback,
+                       "fallback_standoffs_m": standoffs,
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},
@@ -354,7 +358,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
                       random_seeds={"nonneg": True, "integer": True},
-                      candidates_per_direction={"positive": True, "integer": True})
+                      candidates_per_direction={"positive": True, "integer": True},
+                      standoff_max_transit_s={"positive": True})
 
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",

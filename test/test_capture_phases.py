@@ -139,10 +139,48 @@ def test_a_plan_arrives_at_its_pre_capture_pose_once_the_base_has_moved(controll
     if plan is not None:
         q0 = dyn.configuration(np.zeros(3), base_q, inp.joint_position)
         qf, _, _, _ = c.simulate_path(q0, plan.via + [plan.pre_joints], ROBOT.velocity_limit)
-        pre = target - CFG.approach.standoff_m * plan.direction
+        pre = target - plan.standoff * plan.direction
         assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre) < 0.02, plan.label
     else:
         assert c.plan_rejections.get("pre-capture pose out of reach once the base has recoiled", 0) > 0
+
+
+def test_a_longer_standoff_is_planned_only_where_nothing_clears_at_the_first(controller):
+    """approach.standoff_m (14 cm: the servo's straight last leg is shorter and turns the base
+    less), then approach.fallback_standoffs_m (16 cm) only when no plan is feasible at 14 cm: from
+    exp2_1's earliest find pose (the ground-truth stand-in sees it at 1.84 s, the wrist still
+    sweeping to the front) every 14 cm path clips the cube. From the graph's find pose (the whole
+    view, 2.5 s) the 14 cm plan is feasible and is taken."""
+    early = ControlInput(1.84, np.array([0.0, 2.6, 2.6, 0.499, -0.611, 0.003]), np.zeros(6),
+                         np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
+    c = fresh(controller)
+    plan = c.make_plan(TARGET, early)
+    assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
+    assert "16 cm standoff" in plan.label
+    only_first = replace(CFG, approach=replace(CFG.approach, fallback_standoffs_m=()))
+    c = CaptureController(ROBOT, only_first, HEAVY, reach=REACH)
+    assert c.make_plan(TARGET, early) is None
+    assert c.plan_rejections.get("path clips the cube", 0) > 0
+    later = replace(early, time=2.5, joint_position=np.array([0.0, 2.6, 2.6, 0.3, -0.72, 0.003]))
+    plan = fresh(controller).make_plan(TARGET, later)
+    assert plan is not None and plan.standoff == pytest.approx(CFG.approach.standoff_m), plan and plan.label
+
+
+def test_a_long_transit_keeps_the_fallback_standoff(controller):
+    """approach.standoff_max_transit_s: exp3's plans from its find pose (J1 at 3.0 rad, the cube
+    above and behind the base) all turn J1 by ~3.3 rad, a transit of 6.7 s or more; at the 14 cm
+    standoff the whole graph's run touched the cube on arrival. They keep 16 cm; allowed any
+    transit, the same find pose plans at 14 cm."""
+    found = ControlInput(2.24, np.array([3.005, 2.596, 2.487, 0.249, -0.749, 0.003]), np.zeros(6),
+                         np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
+    target = np.array([-0.1, -0.003, 0.401])
+    plan = fresh(controller).make_plan(target, found)
+    assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
+    assert plan.duration > CFG.approach.standoff_max_transit_s
+    assert controller.plan_rejections.get("transit too long for the first standoff", 0) > 0
+    anyway = replace(CFG, approach=replace(CFG.approach, standoff_max_transit_s=60.0))
+    plan = CaptureController(ROBOT, anyway, HEAVY, reach=REACH).make_plan(target, found)
+    assert plan is not None and plan.standoff == pytest.approx(CFG.approach.standoff_m), plan and plan.label
 
 
 def test_full_cycle_kinematic_to_done(controller):
@@ -540,7 +578,8 @@ def _light_base_candidate(tilt):
     q0 = dyn.configuration(joints=EXP2_FOUND)
     a_w, label = c._direction([0.0, 0.0, 1.0], TARGET, q0, tilt)
     fit = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
-    cands = c._pose_candidates(a_w, label, TARGET, [EXP2_FOUND], q0[:3], q0[3:7], fit, lambda why: None)
+    cands = c._pose_candidates(a_w, label, TARGET, [EXP2_FOUND], q0[:3], q0[3:7], fit, 0.16,
+                               lambda why: None)      # the 16 cm standoff these were measured at
     assert cands
     return c, q0, cands[0]
 
@@ -674,7 +713,7 @@ def test_study_preset_runs_with_its_slower_gains(controller):
             # hand it the same plan and phase as ours, then one servo cycle
             c.plan, c.plan_target, c.com_world = controller.plan, controller.plan_target, controller.com_world
             c._enter(Phase.SERVO, plant.t, "test")
-            c.d_ref = CFG.approach.standoff_m
+            c.d_ref = controller.plan.standoff
         c.prev_rates = np.zeros(6)
         res = c.step(ControlInput(plant.t + DT, state[7:], np.zeros(6), state[:3], state[3:7],
                                   plant.estimate(stamp=plant.t + DT), False))
