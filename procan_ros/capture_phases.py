@@ -10,8 +10,10 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
   one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
 * **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
-  of a pre-capture pose ``standoff_m`` before the target along an approach direction, and of the
-  capture pose itself, the cage square to the cube's faces. Each direction × IK solution × path
+  of a pre-capture pose ``approach.standoff_m`` before the target along an approach direction
+  (``approach.fallback_standoffs_m`` when nothing is feasible there, or for a transit predicted
+  longer than ``approach.standoff_max_transit_s``), and of the capture pose itself, the cage
+  square to the cube's faces. Each direction × IK solution × path
   option (straight joint line, wrist / arm / elbow / j1 first) is predicted free-floating (the
   base integrated from −H_b⁻¹H_bm θ̇) and its end re-solved for the predicted base pose (a
   candidate whose pre-capture pose cannot be re-solved there is rejected); paths that bring the
@@ -132,7 +134,7 @@ class Plan:
     clearance: float = float("inf")  # m, least distance of the cage/wrist to the cube on the way
     duration: float = 0.0            # s, predicted duration of the joint-space path
     via: List[np.ndarray] = field(default_factory=list)  # joint waypoints before pre_joints
-    standoff: float = 0.16           # m, the pre-capture TCP this far before the target centre
+    standoff: float = float("nan")   # m, the pre-capture TCP this far before the target centre
 
 
 @dataclass
@@ -465,8 +467,8 @@ class CaptureController:
 
     def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
         """Choose the approach direction and path (see module doc). For each direction and IK seed:
-        the pre-capture pose (TCP ``standoff_m`` before the target on the approach line, cage
-        square to the cube's faces) and the capture pose; each joint path option is predicted
+        the pre-capture pose (TCP ``standoff_m``, else a fallback standoff, before the target on the
+        approach line, cage square to the cube's faces) and the capture pose; each joint path option is predicted
         free-floating (:meth:`simulate_path`) and its end re-solved for the predicted base pose;
         paths that bring the tool within ``clearance_m`` of the target centre are rejected; the
         score is the duration + ``rotation_cost`` × the predicted max base rotation until the capture."""
