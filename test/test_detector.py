@@ -250,14 +250,18 @@ def test_node_detects_keeps_the_header_and_counts_bad_frames(ros_environment, fl
             t_end = time.monotonic() + 0.3
             while time.monotonic() < t_end:
                 ex.spin_once(timeout_sec=0.02)
+        # one frame at a time: the node processes only the latest, so a frame published right
+        # behind another replaces it (back to back, the rgb8 frame was never seen in one CI run)
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and not ({12, 13} <= {d.header.stamp.sec for d in dets}):
-            pub.publish(good)
-            pub.publish(bgr)
-            sent += 2
-            t_end = time.monotonic() + 0.3
-            while time.monotonic() < t_end:
-                ex.spin_once(timeout_sec=0.02)
+            for msg in (good, bgr):
+                if msg.header.stamp.sec in {d.header.stamp.sec for d in dets}:
+                    continue
+                pub.publish(msg)
+                sent += 1
+                t_end = time.monotonic() + 0.3
+                while time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.02)
         by_sec = {d.header.stamp.sec: d for d in dets}
         assert {12, 13} <= set(by_sec), f"no detections for the good frames ({len(dets)} messages)"
         m = by_sec[12]
