@@ -583,6 +583,8 @@ class CaptureController:
         ap = self.cfg.approach
         best: Optional[Plan] = None
         for a_w, r_w, label, pre, cap, pre_w in candidates:
+            standoff = float(np.linalg.norm(target_world - pre_w))
+            first = abs(standoff - ap.standoff_m) < 1e-9
             for name, _ in self._path_options(joints, pre):
                 goal = self._resolved_goal(q0, joints, name, pre, pre_w, r_w, limit)
                 why = None
@@ -597,8 +599,7 @@ class CaptureController:
                         why = "pre-capture pose out of reach once the base has recoiled"
                     elif clear < ap.clearance_m:
                         why = "path clips the cube"
-                    elif (ap.fallback_standoffs_m and duration > ap.standoff_max_transit_s
-                          and abs(np.linalg.norm(target_world - pre_w) - ap.standoff_m) < 1e-9):
+                    elif first and ap.fallback_standoffs_m and duration > ap.standoff_max_transit_s:
                         # a long transit drifts from its free-floating prediction: it keeps the
                         # fallback standoff's margin (exp3's 6.7 s at 14 cm touched the cube)
                         why = "transit too long for the first standoff"
@@ -613,8 +614,7 @@ class CaptureController:
                     continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
-                    standoff = float(np.linalg.norm(target_world - pre_w))
-                    other = "" if abs(standoff - ap.standoff_m) < 1e-9 else f", {standoff * 100:.0f} cm standoff"
+                    other = "" if first else f", {standoff * 100:.0f} cm standoff"
                     best = Plan(a_w, r_w, f"{label} ({name}{other})", goal, cap, rot_max, score,
                                 clearance=clear, duration=duration,
                                 via=[np.asarray(w) for w in path[:-1]], standoff=standoff)

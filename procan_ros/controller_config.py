@@ -337,13 +337,13 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     seeds = a.get("ik_seeds")
     if not isinstance(seeds, list):
         raise ConfigError("approach.ik_seeds must be a list of joint vectors")
-    def tilt_list(key):
+    def positive_list(key):
         value = a.get(key)
         if not isinstance(value, list):
             raise ConfigError(f"approach.{key} must be a list of positive numbers, got {value!r}")
         return tuple(_vec(f"approach.{key}", value, len(value), positive=True)) if value else ()
-    extra, fallback = tilt_list("extra_tilts_rad"), tilt_list("fallback_tilts_rad")
-    standoffs = tilt_list("fallback_standoffs_m")
+    extra, fallback = positive_list("extra_tilts_rad"), positive_list("fallback_tilts_rad")
+    standoffs = positive_list("fallback_standoffs_m")
     tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
         raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "

@@ -59,17 +59,18 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
 
     try:
         deadline = time.monotonic() + 60
-        while (pub_js.get_subscription_count() == 0 or pub_est.get_subscription_count() == 0) \
+        while any(p.get_subscription_count() == 0 for p in (pub_js, pub_od, pub_est, pub_status)) \
                 and time.monotonic() < deadline:
             spin(0.1)
         pub_status.publish(DiagnosticStatus(name="range_fusion/track", message="TRACKING"))
         n = 25
         for k in range(n):
             stamp = stamp_from_seconds(0.02 * k)
-            pub_js.publish(JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
-                                      position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6))
+            js = JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
+                            position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6)
             od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
             od.pose.pose.orientation.w = 1.0
+            pub_js.publish(js)
             pub_od.publish(od)
             est = PoseWithCovarianceStamped(header=Header(stamp=stamp, frame_id="base_link"))
             est.pose.pose.position.x, est.pose.pose.position.z = 0.3, 0.4
@@ -83,8 +84,17 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
                 est.header.frame_id = "world"  # wrong frame: dropped, counted
             pub_est.publish(est)
             end = time.monotonic() + 30  # lock-step style: the next cycle after this one's command
+            again = time.monotonic() + 1.0
             while len(commands) < k + 1 and time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.01)
+                if time.monotonic() > again:
+                    # a publisher can count the subscription before the subscriber has matched it
+                    # (the first cycle's messages were lost once under load): the cycle's joint
+                    # state and odometry again (the same stamp: one step); the estimate is not
+                    # re-sent, so the rejection count stays exact
+                    pub_js.publish(js)
+                    pub_od.publish(od)
+                    again = time.monotonic() + 1.0
             assert len(commands) >= k + 1, f"no command for cycle {k} within 30 s"
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2):
