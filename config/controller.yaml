@@ -61,7 +61,8 @@ common:
     # The first scan, from `stowed` (tool to +y, the wrist over the base): joint-space lines
     # through these waypoints of j2, j3, j4, j5, in order, then again from the first.
     # 1. The wrist swings the view to the front and up at the stowed fold (exp2_1 and exp3 are
-    #    seen whole at 2.2-2.4 s) and part of the way back.
+    #    seen whole at 2.1-2.3 s) and part of the way back. j4 stops at 0.1: to 0.0 the 15 cm
+    #    cage came within 2 mm of exp5's cube (14 mm now, test/scan_sweep.py).
     # 2. Look-out: the arm rises to j2 3.0, j3 1.4 (the forearm upright, the wrist 0.2 m up behind
     #    the shoulder) while the wrist turns to the first view. The heavy base pitches ~0.27 rad.
     #    (Back to the stowed wrist first: exp5 seen 0.6 s later; straight from the front view:
@@ -73,7 +74,7 @@ common:
     # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage
     # in step 1 (at 1.2 s). Measured (benchmarks/scan_coverage.py): see the README.
     joints: [j2, j3, j4, j5]
-    waypoints: [[2.6, 2.6, 0.0, -0.9], [2.6, 2.6, 1.0, -0.3],
+    waypoints: [[2.6, 2.6, 0.1, -0.9], [2.6, 2.6, 1.0, -0.3],
                 [3.0, 1.4, 2.5, 2.2], [3.0, 1.4, 0.0, 1.6], [3.0, 1.4, -2.5, 2.2], [3.0, 1.4, -1.5, 1.2],
                 [3.0, 1.4, 1.5, 1.2], [3.0, 1.4, 1.5708, 0.0], [2.6, 2.6, 1.5708, 0.0]]
     # A scan after a lost track holds the arm where it is and sweeps only the wrist
@@ -108,19 +109,20 @@ common:
     # axis-aligned cube, and the line of sight from the shoulder ("radial"). The plan (IK of the
     # pre-capture and capture poses) picks the feasible one nearest to the current joints.
     # A plain radial approach meets an axis-aligned cube obliquely (26° in exp2_1): its
-    # cross-section (0.067 m half) then nearly fills the 0.07 m half-width cage and clips.
+    # cross-section (0.067 m half) then nearly fills the 0.075 m half-width cage and clips.
     # Face normals are in the cube's frame (the world axes unless the estimate carries an orientation).
     directions: [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     max_tilt_rad: 0.14              # a face normal may lean this far towards the line of sight (8°: the cube's cross-section grows to 0.0565 m half)
     # The face normals also lean further, while the cube's silhouette across the tool axis stays
-    # fit_margin_m inside the cage (inner half width 0.07 m, robot.yaml); the cage's roll then
-    # minimises that silhouette (procan_ros/rmrc.py cage_rotation). Every level up to the last
-    # extra tilt is planned and the lowest score wins: a larger lean can keep the arm more upright
-    # and turn the base less (exp2_1: 0.29 rad predicted at 16° against 0.38 at 8°). The fallback
-    # levels only when none of those is feasible (exp4: the yawed cube, 62 cm out); a 20° plan won
-    # on score where 16° was feasible, and its servo stalled near a singularity.
-    extra_tilts_rad: [0.21, 0.28]
-    fallback_tilts_rad: [0.35]
+    # fit_margin_m inside the cage (inner half width 0.075 m, robot.yaml: a face leant up to ~28°
+    # fits); the cage's roll then minimises that silhouette (procan_ros/rmrc.py cage_rotation).
+    # Every level up to the last extra tilt is planned and the lowest score wins: a larger lean
+    # can keep the arm more upright and turn the base less (exp2_1 from the stowed fold: 0.11 rad
+    # predicted at 25°, nearly the line of sight, against 0.35 with the levels held to 16°; the
+    # whole graph 0.085 rad against 0.178). The fallback levels only when none of those is
+    # feasible (exp4: the yawed cube, 62 cm out).
+    extra_tilts_rad: [0.21, 0.28, 0.42, 0.56]
+    fallback_tilts_rad: [0.7]
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     # then these, in order, each only when no plan is feasible at the one before: the shorter

@@ -45,8 +45,11 @@ end_effector:
   camera_to_tcp_m: 0.128       # TCP 12.8 cm in front of the camera
   laser_offset_m: [0.038, 0.0, -0.015]   # laser 15 mm below the camera, beam along +x
   # Capture tool: a square cage of four net panels around the TCP, open at its mouth.
+  # 0.15 m inside: the 0.1 m cube fits leant up to ~28° from a face normal (6 mm margin), so the
+  # approach can come in near the line of sight (0.14 m: ~18°; exp2_1's base turned 0.18 rad
+  # against 0.085 now). 0.16 m: the front sweep's cage hit exp5_1's cube (the harness).
   tool_cage:
-    inner_width_m: 0.14
+    inner_width_m: 0.15
     bar_m: 0.008               # panel thickness
     depth_end_m: 0.23          # panels run from the tool flange to x = 0.23 m
 

@@ -150,19 +150,24 @@ def test_a_longer_standoff_is_planned_only_where_nothing_clears_at_the_first(con
     less), then approach.fallback_standoffs_m (16 cm) only when no plan is feasible at 14 cm: from
     exp2_1's earliest find pose (the ground-truth stand-in sees it at 1.84 s, the wrist still
     sweeping to the front) every 14 cm path clips the cube. From the graph's find pose (the whole
-    view, 2.5 s) the 14 cm plan is feasible and is taken."""
+    view, 2.5 s) the 14 cm plan is feasible and is taken. The tilt levels are held at 8-16° (20°
+    fallback) here: the shipped levels up to 32° find a 14 cm plan from the early pose too (25°)."""
     early = ControlInput(1.84, np.array([0.0, 2.6, 2.6, 0.499, -0.611, 0.003]), np.zeros(6),
                          np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
-    c = fresh(controller)
+    cfg = replace(CFG, approach=replace(CFG.approach, extra_tilts_rad=(0.21, 0.28), fallback_tilts_rad=(0.35,)))
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
     plan = c.make_plan(TARGET, early)
     assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
     assert "16 cm standoff" in plan.label
-    only_first = replace(CFG, approach=replace(CFG.approach, fallback_standoffs_m=()))
+    only_first = replace(cfg, approach=replace(cfg.approach, fallback_standoffs_m=()))
     c = CaptureController(ROBOT, only_first, HEAVY, reach=REACH)
     assert c.make_plan(TARGET, early) is None
     assert c.plan_rejections.get("path clips the cube", 0) > 0
     later = replace(early, time=2.5, joint_position=np.array([0.0, 2.6, 2.6, 0.3, -0.72, 0.003]))
-    plan = fresh(controller).make_plan(TARGET, later)
+    plan = CaptureController(ROBOT, cfg, HEAVY, reach=REACH).make_plan(TARGET, later)
+    assert plan is not None and plan.standoff == pytest.approx(CFG.approach.standoff_m), plan and plan.label
+    # with the shipped levels the early pose plans at 14 cm, leaning further
+    plan = fresh(controller).make_plan(TARGET, early)
     assert plan is not None and plan.standoff == pytest.approx(CFG.approach.standoff_m), plan and plan.label
 
 
@@ -488,19 +493,24 @@ def test_a_long_transit_keeps_the_world_fix_of_a_still_target():
 
 
 def test_tilt_levels_compared_by_score():
-    """Only the first tilt (every larger one a fallback): exp2_1 is feasible there and planned
-    there. With the larger levels compared, the lowest score (duration + rotation_cost ×
-    predicted rotation) wins: for exp2_1 a larger lean that turns the base less."""
+    """Every tilt level up to the last extra tilt is planned and the lowest score (duration +
+    rotation_cost × predicted rotation) wins, so it is never worse than taking the first feasible
+    level. For exp2_1 from the stowed fold the best lean (25°, nearly onto the line of sight, which
+    the 15 cm cage fits) turns the base 0.11 rad predicted; held to the levels up to 16° (20°
+    fallback) the plan turns it 0.35 rad."""
     inp = ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]))
     ap = CFG.approach
     first = CaptureController(ROBOT, replace(CFG, approach=replace(
         ap, extra_tilts_rad=(), fallback_tilts_rad=ap.extra_tilts_rad + ap.fallback_tilts_rad)), HEAVY, reach=REACH)
     plan_first = first.make_plan(TARGET, inp)
-    assert rmrc.axis_angle_error(plan_first.direction, [0, 0, 1]) <= ap.max_tilt_rad + 1e-6
     best = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
     plan_best = best.make_plan(TARGET, inp)
     assert plan_best.score <= plan_first.score + 1e-9
-    assert plan_best.predicted_rotation < plan_first.predicted_rotation - 0.05
+    assert rmrc.axis_angle_error(plan_best.direction, [0, 0, 1]) > 0.28 + 1e-6
+    small = CaptureController(ROBOT, replace(CFG, approach=replace(
+        ap, extra_tilts_rad=(0.21, 0.28), fallback_tilts_rad=(0.35,))), HEAVY, reach=REACH)
+    plan_small = small.make_plan(TARGET, inp)
+    assert plan_best.predicted_rotation < plan_small.predicted_rotation - 0.15
 
 
 def test_background_planning_holds_then_takes_the_same_plan():
@@ -562,7 +572,7 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     tilts = [min(rmrc.axis_angle_error(a, c.target_axes @ n) for n in np.asarray(CFG.approach.directions, float))
              for a, *_ in candidates]
     assert candidates and max(tilts) > CFG.approach.max_tilt_rad + 1e-6
-    half = 0.07 - CFG.approach.fit_margin_m
+    half = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
     for a, r, *_ in candidates:
         assert ROBOT.cubesat_edge / 2 * np.max(np.abs(r[:, 1:].T @ c.target_axes).sum(axis=1)) <= half + 1e-9
 

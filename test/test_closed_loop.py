@@ -36,10 +36,9 @@ def test_exp2_1_captures_and_stows(exp2_1):
     assert max(r.base_attitude_max_rad) < STUDY_ATTITUDE_RAD  # better than the study ...
 
 
-@pytest.mark.xfail(strict=True, reason="max base attitude 0.29 rad here (found at 1.84 s, where only the 16 cm "
-                                       "fallback standoff clears; pitch at the 16°-tilted pre-capture pose; the "
-                                       "whole graph: 0.18): not yet half the study's 0.535 rad")
 def test_exp2_1_attitude_half_the_study(exp2_1):
+    """The study's maximum (0.535 rad) halved: the 15 cm cage fits the cube leant 27-32° from a face,
+    onto the line of sight, and the arm hardly turns the base on the way: 0.09 rad here, 7.3 s."""
     assert max(exp2_1.base_attitude_max_rad) <= STUDY_ATTITUDE_RAD / 2
 
 

@@ -156,38 +156,38 @@
       <geometry><box size="0.055 0.04 0.04"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1592 -0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.156"/></geometry>
+      <origin xyz="0.1592 -0.079 0" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.008 0.166"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1592 0 -0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.156 0.008"/></geometry>
+      <origin xyz="0.1592 0 -0.079" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.166 0.008"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1592 0.074 0" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.008 0.156"/></geometry>
+      <origin xyz="0.1592 0.079 0" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.008 0.166"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1592 0 0.074" rpy="0 0 0"/>
-      <geometry><box size="0.1416 0.156 0.008"/></geometry>
+      <origin xyz="0.1592 0 0.079" rpy="0 0 0"/>
+      <geometry><box size="0.1416 0.166 0.008"/></geometry>
     </collision>
     <visual>
-      <origin xyz="0.1592 -0.074 -0.074" rpy="0 0 0"/>
+      <origin xyz="0.1592 -0.079 -0.079" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
     <visual>
-      <origin xyz="0.1592 -0.074 0.074" rpy="0 0 0"/>
+      <origin xyz="0.1592 -0.079 0.079" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
     <visual>
-      <origin xyz="0.1592 0.074 -0.074" rpy="0 0 0"/>
+      <origin xyz="0.1592 0.079 -0.079" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
     <visual>
-      <origin xyz="0.1592 0.074 0.074" rpy="0 0 0"/>
+      <origin xyz="0.1592 0.079 0.079" rpy="0 0 0"/>
       <geometry><box size="0.1416 0.008 0.008"/></geometry>
       <material name="tool"/>
     </visual>
