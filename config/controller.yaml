@@ -108,8 +108,8 @@ common:
     # Candidate approach directions (unit, world; the tool comes in along it): face normals of an
     # axis-aligned cube, and the line of sight from the shoulder ("radial"). The plan (IK of the
     # pre-capture and capture poses) picks the feasible one nearest to the current joints.
-    # A plain radial approach meets an axis-aligned cube obliquely (26° in exp2_1): its
-    # cross-section (0.067 m half) then nearly fills the 0.075 m half-width cage and clips.
+    # A radial approach meets an axis-aligned cube obliquely (26° in exp2_1), its cross-section
+    # 0.067 m half: the tilt levels below reach it with the cage squared to the cube's faces.
     # Face normals are in the cube's frame (the world axes unless the estimate carries an orientation).
     directions: [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
     max_tilt_rad: 0.14              # a face normal may lean this far towards the line of sight (8°: the cube's cross-section grows to 0.0565 m half)

@@ -27,8 +27,8 @@ def heavy_scans():
 
 def test_the_look_out_sees_exp5_whole_before_the_cage_reaches_it(heavy_scans):
     """exp5's cube (0.25 m from the stowed camera) is seen whole from the look-out fold; the front
-    sweep before it comes no closer than 5 mm (1.4 cm measured with the 15 cm cage; 2 mm before the
-    front sweep's wrist turned 0.1 rad less far, j4 0.1)."""
+    sweep before it comes no closer than 5 mm (1.4 cm measured; 2 mm with the 15 cm cage when the
+    sweep's j4 went on to 0.0 instead of stopping at 0.1)."""
     shipped, _ = heavy_scans
     v = first_view(shipped, _target("exp5_1"))
     assert v.time_s is not None and v.time_s < 10.0, v
