@@ -123,6 +123,14 @@ common:
     # feasible (exp4: the yawed cube, 62 cm out).
     extra_tilts_rad: [0.21, 0.28, 0.42, 0.56]
     fallback_tilts_rad: [0.7]
+    # Each lean is also planned turned this far about the face normal, aside of the line of
+    # sight (0: towards it). From exp3's find pose (J1 at 3.0 rad) every lean towards the line of
+    # sight needs J1 turned ~3.1 rad; 32° at 40° aside keeps J1 near π: whole graph 9.3 s and
+    # 0.38 rad against 13.1 s and 0.69 (test_a_lean_aside_of_the_line_of_sight_...).
+    lean_azimuths_rad: [0.0, 0.7, -0.7]
+    # A plan whose predicted servo leg gets its rates scaled below this (joint rates far above ω
+    # to follow the line) is rejected: exp5_1's 32°-aside plan (0.15) stalled 19-21 cm out.
+    min_leg_speed_scale: 0.3
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     # then these, in order, each only when no plan is feasible at the one before: the shorter

@@ -239,6 +239,7 @@ class CaptureController:
         self.backoff_best: Optional[Tuple[float, float]] = None   # (farthest distance m, when)
         self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
+        self.leg_failure = ""                       # why the last predicted capture leg failed
         self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -376,10 +377,12 @@ class CaptureController:
     def _shoulder(self, q: np.ndarray) -> np.ndarray:
         return dyn.frame_pose(self.model, self.data, q, "link2").translation.copy()
 
-    def _direction(self, spec, target_world, q, max_tilt: float) -> Tuple[np.ndarray, str]:
+    def _direction(self, spec, target_world, q, max_tilt: float, azimuth: float = 0.0) -> Tuple[np.ndarray, str]:
         """Approach direction (unit, world) for a config entry: "radial" is the line of sight
         from the shoulder; a face normal is tilted towards that line by up to ``max_tilt`` rad
-        (the arm moves less; the plan checks that the cube still fits the cage)."""
+        (the arm moves less; the plan checks that the cube still fits the cage). ``azimuth``
+        (rad) turns the tilt about the face normal, aside of the line of sight, by the full
+        ``max_tilt``."""
         radial = target_world - self._shoulder(q)
         radial /= np.linalg.norm(radial)
         if isinstance(spec, str):
@@ -387,11 +390,14 @@ class CaptureController:
         n = self.target_axes @ np.asarray(spec, dtype=float)   # a face normal of the cube
         label = "[" + ", ".join(f"{v:g}" for v in spec) + "]"
         angle = float(np.arccos(np.clip(np.dot(n, radial), -1.0, 1.0)))
-        tilt = min(max_tilt, angle)
-        if tilt < 1e-6 or angle > np.pi / 2:
+        tilt = min(max_tilt, angle) if azimuth == 0.0 else max_tilt
+        if tilt < 1e-6 or angle > np.pi / 2 or angle < 1e-6:
             return n, label
         axis = np.cross(n, radial)
         axis /= np.linalg.norm(axis)
+        if azimuth != 0.0:
+            axis = pin.exp3(n * azimuth) @ axis
+            label += f" {np.degrees(azimuth):+.0f}° aside"
         return pin.exp3(axis * tilt) @ n, f"{label} tilted {np.degrees(tilt):.0f}°"
 
     def _ik(self, seed, goal, axis, iterations=None, rotation=None, base=None):
@@ -512,18 +518,19 @@ class CaptureController:
             for tilt in group:
                 candidates = []
                 for spec in ap.directions:
-                    if self.cancel.is_set():             # the background planner is closing
-                        return None
-                    a_w, label = self._direction(spec, target_world, q0, tilt)
-                    key = tuple(np.round(a_w, 12)) + (standoff,)
-                    if key in planned:
-                        continue
-                    planned.add(key)
-                    mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
-                                                 fit_half, standoff, reject)
-                    # the solutions nearest to the current joints go on to the path prediction
-                    mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
-                    candidates += mine[:ap.candidates_per_direction]
+                    for azimuth in ap.lean_azimuths_rad:
+                        if self.cancel.is_set():             # the background planner is closing
+                            return None
+                        a_w, label = self._direction(spec, target_world, q0, tilt, azimuth)
+                        key = tuple(np.round(a_w, 12)) + (standoff,)
+                        if key in planned:
+                            continue
+                        planned.add(key)
+                        mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
+                                                     fit_half, standoff, reject)
+                        # the solutions nearest to the current joints go on to the path prediction
+                        mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
+                        candidates += mine[:ap.candidates_per_direction]
                 plan = self._best_path(candidates, q0, joints, target_world, limit, reject)
                 if plan is not None and (best is None or plan.score < best.score):
                     best = plan
@@ -604,9 +611,10 @@ class CaptureController:
                         # fallback standoff's margin (exp3's 6.7 s at 14 cm touched the cube)
                         why = "transit too long for the first standoff"
                     else:
+                        self.leg_failure = "capture pose out of reach once the base has recoiled"
                         leg_rot = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
                         if leg_rot is None:
-                            why = "capture pose out of reach once the base has recoiled"
+                            why = self.leg_failure
                         else:   # the base's largest rotation until the capture
                             rot_max = max(rot_max, leg_rot)
                 if why is not None:
@@ -661,7 +669,10 @@ class CaptureController:
         at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating). The
         base's largest rotation angle (rad, from the world axes) on it, or None when the TCP does
         not come within ``capture.position_tolerance_m`` before the RMRC stops (singular, a joint
-        limit) or twice the nominal time has passed."""
+        limit) or twice the nominal time has passed, or when the RMRC scales the rates below
+        ``approach.min_leg_speed_scale`` on the way (the leg needs joint rates far above ω: in the
+        whole graph such a leg from exp5_1's find pose, scaled to 0.15, stalled 19-21 cm out in
+        two runs of three); :attr:`leg_failure` then says why."""
         ap, sv = self.cfg.approach, self.cfg.servo
         dt = ap.predict_step_s
         q = np.asarray(q_pre, dtype=float).copy()
@@ -681,6 +692,9 @@ class CaptureController:
             res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
                                      speed_limit=limit, joint_limit=self.robot.joint_limit, mode="full")
             if res.scale == 0.0:
+                return None
+            if res.scale < ap.min_leg_speed_scale:
+                self.leg_failure = "the servo's last leg needs joint rates far above ω"
                 return None
             q = rmrc.free_floating_step(self.model, self.data, q, res.rates, dt)
             t += dt
@@ -919,6 +933,15 @@ class CaptureController:
             self.cage_fit = (key, rot)
         return self.cage_fit[1]
 
+    def _clear_depth(self) -> float:
+        """Depth to go (m, TCP to the target along the plan's direction) above which the cage's
+        mouth cannot reach the cube: ``servo.clear_depth_m`` for a cube met face-on, more by as
+        far as the cube reaches further along the direction when it is leant (its faces along
+        :attr:`target_axes`)."""
+        half = self.robot.cubesat_edge / 2
+        extent = half * float(np.sum(np.abs(self.target_axes.T @ self.plan.direction)))
+        return self.cfg.servo.clear_depth_m + max(0.0, extent - half)
+
     def _servo(self, inp, q, qd, rot, problem):
         now = inp.time
         sv, cp = self.cfg.servo, self.cfg.capture
@@ -927,8 +950,9 @@ class CaptureController:
         age = self._fix_age(now)
         tcp, trot = rmrc.tcp_pose(self.model, self.data, q)
         a = self.plan.direction
+        clear_depth = self._clear_depth()
         close_in = self.target_world is not None and \
-            float(np.dot(self._target_now(now) - tcp, a)) < sv.clear_depth_m
+            float(np.dot(self._target_now(now) - tcp, a)) < clear_depth
         blind_ok = close_in and age <= self.cfg.estimate.stale_after_s + sv.blind_advance_s
         if inp.captured:
             self._enter(Phase.RETRACT, now, "captured: retracting with the payload (ω40)")
@@ -962,11 +986,11 @@ class CaptureController:
         # depth reference: align laterally first, then advance along the tool axis while the
         # cage stays clear of the cube (for a target outside the bound the TCP ends at the bound,
         # which need not be on the cube's axis)
-        clear = self.clearance(q, target) if depth < sv.clear_depth_m and not outside else float("inf")
+        clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
-        elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < sv.clear_depth_m:
+        elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < clear_depth:
             self.d_ref = min(self.plan.standoff, self.d_ref + sv.retreat_speed_m_s * dt)
 
         goal = aim - self.d_ref * a

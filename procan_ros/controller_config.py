@@ -98,10 +98,12 @@ class ApproachSettings:
     max_tilt_rad: float
     extra_tilts_rad: Tuple[float, ...]    # larger tilts, each planned too: the lowest score wins
     fallback_tilts_rad: Tuple[float, ...] # larger still, in order, only when none of those is feasible
+    lean_azimuths_rad: Tuple[float, ...]  # each lean also turned this far about the face normal (0: towards the line of sight)
     fit_margin_m: float                   # the cube's silhouette keeps this far inside the cage
     standoff_m: float
     fallback_standoffs_m: Tuple[float, ...]  # in order, each only when nothing is feasible at the one before
     standoff_max_transit_s: float         # standoff_m only for a transit predicted within this (with fallbacks)
+    min_leg_speed_scale: float            # a predicted servo leg whose RMRC scales the rates below this is rejected
     gain: float
     speed_fraction: float
     arrive_position_m: float
@@ -344,12 +346,17 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
         return tuple(_vec(f"approach.{key}", value, len(value), positive=True)) if value else ()
     extra, fallback = positive_list("extra_tilts_rad"), positive_list("fallback_tilts_rad")
     standoffs = positive_list("fallback_standoffs_m")
+    azimuths = a.get("lean_azimuths_rad")
+    if not isinstance(azimuths, list) or not azimuths:
+        raise ConfigError(f"approach.lean_azimuths_rad must be a non-empty list of angles (rad), got {azimuths!r}")
+    azimuths = tuple(_vec("approach.lean_azimuths_rad", azimuths, len(azimuths)))
     tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
         raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "
                           f"approach.max_tilt_rad, got {list(tilts)}")
     approach = _build(ApproachSettings, a, "approach.",
                       {"directions": parsed_dirs, "extra_tilts_rad": extra, "fallback_tilts_rad": fallback,
+                       "lean_azimuths_rad": azimuths,
                        "fallback_standoffs_m": standoffs,
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
@@ -359,7 +366,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       predict_iterations={"positive": True, "integer": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True},
-                      standoff_max_transit_s={"positive": True})
+                      standoff_max_transit_s={"positive": True},
+                      min_leg_speed_scale={"nonneg": True, "upper": 1.0})
 
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",

@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
-from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, TargetEstimate,
+from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, Plan, TargetEstimate,
                                        approach_axes, estimate_problem)
 from procan_ros.controller_config import load_controller_config
 from procan_ros.reach_bound import ReachBound
@@ -151,10 +151,12 @@ def test_a_longer_standoff_is_planned_only_where_nothing_clears_at_the_first(con
     exp2_1's earliest find pose (the ground-truth stand-in sees it at 1.84 s, the wrist still
     sweeping to the front) every 14 cm path clips the cube. From the graph's find pose (the whole
     view, 2.5 s) the 14 cm plan is feasible and is taken. The tilt levels are held at 8-16° (20°
-    fallback) here: the shipped levels up to 32° find a 14 cm plan from the early pose too (25°)."""
+    fallback), towards the line of sight, here: the shipped levels up to 32° find a 14 cm plan
+    from the early pose too (25°)."""
     early = ControlInput(1.84, np.array([0.0, 2.6, 2.6, 0.499, -0.611, 0.003]), np.zeros(6),
                          np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
-    cfg = replace(CFG, approach=replace(CFG.approach, extra_tilts_rad=(0.21, 0.28), fallback_tilts_rad=(0.35,)))
+    cfg = replace(CFG, approach=replace(CFG.approach, extra_tilts_rad=(0.21, 0.28), fallback_tilts_rad=(0.35,),
+                                        lean_azimuths_rad=(0.0,)))
     c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
     plan = c.make_plan(TARGET, early)
     assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
@@ -179,13 +181,54 @@ def test_a_long_transit_keeps_the_fallback_standoff(controller):
     found = ControlInput(2.24, np.array([3.005, 2.596, 2.487, 0.249, -0.749, 0.003]), np.zeros(6),
                          np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
     target = np.array([-0.1, -0.003, 0.401])
-    plan = fresh(controller).make_plan(target, found)
+    # the leans towards the line of sight only: a lean aside finds a short transit there (below)
+    toward = replace(CFG, approach=replace(CFG.approach, lean_azimuths_rad=(0.0,)))
+    c = CaptureController(ROBOT, toward, HEAVY, reach=REACH)
+    plan = c.make_plan(target, found)
     assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
     assert plan.duration > CFG.approach.standoff_max_transit_s
-    assert controller.plan_rejections.get("transit too long for the first standoff", 0) > 0
-    anyway = replace(CFG, approach=replace(CFG.approach, standoff_max_transit_s=60.0))
+    assert c.plan_rejections.get("transit too long for the first standoff", 0) > 0
+    anyway = replace(toward, approach=replace(toward.approach, standoff_max_transit_s=60.0))
     plan = CaptureController(ROBOT, anyway, HEAVY, reach=REACH).make_plan(target, found)
     assert plan is not None and plan.standoff == pytest.approx(CFG.approach.standoff_m), plan and plan.label
+
+
+# exp3's find pose and fix in the whole graph (lock-step, 2.18 s)
+EXP3_FOUND = ControlInput(2.18, np.array([3.0864, 2.6, 2.6, 0.2967, -0.7797, 0.0031]), np.zeros(6),
+                          np.array([0.0007, -0.0006, -0.0002]), np.array([0.0089, 0.0067, 0.0044, 0.9999]),
+                          None, False)
+EXP3_TARGET = np.array([-0.102, -0.0006, 0.4039])
+
+
+def test_a_lean_aside_of_the_line_of_sight_keeps_exp3s_arm_behind_the_base(controller):
+    """approach.lean_azimuths_rad: from exp3's find pose (J1 at 3.0 rad, the cube above and behind
+    the base) the leans towards the line of sight all need J1 turned ~3.3 rad (a 6.8 s transit,
+    0.92 rad predicted); the face normal leant 32° at 40° aside of it keeps J1 near π (3.4 s,
+    0.40 rad). In the whole graph exp3 went from 13.1 s / 0.69 rad to 9.1 s / 0.38."""
+    plan = fresh(controller).make_plan(EXP3_TARGET, EXP3_FOUND)
+    assert plan is not None and "aside" in plan.label, plan and plan.label
+    assert abs(plan.capture_joints[0]) > 2.5 and plan.duration < CFG.approach.standoff_max_transit_s
+    toward = replace(CFG, approach=replace(CFG.approach, lean_azimuths_rad=(0.0,)))
+    plan_toward = CaptureController(ROBOT, toward, HEAVY, reach=REACH).make_plan(EXP3_TARGET, EXP3_FOUND)
+    assert abs(plan_toward.capture_joints[0]) < 1.0
+    assert plan.predicted_rotation < plan_toward.predicted_rotation - 0.3
+    assert plan.duration < plan_toward.duration - 3.0
+
+
+def test_the_servo_checks_the_cage_further_out_for_a_leant_cube(controller):
+    """servo.clear_depth_m holds for a cube met face-on; leant, the cube reaches further along the
+    approach direction (a corner leant 32° and 40° aside: ~2.5 cm), and the servo's clearance
+    checks start that much further out (exp5_1's plan touched the cube at 13 cm without it)."""
+    c = fresh(controller)
+    n = np.array([1.0, 0.0, 0.0])
+    c.plan = Plan(n, np.eye(3), "face on", STOWED, STOWED, 0.0, 0.0, standoff=0.14)
+    assert c._clear_depth() == pytest.approx(CFG.servo.clear_depth_m)
+    leant = pin.exp3(np.array([0.0, 0.0, 1.0]) * 0.56) @ n
+    leant = pin.exp3(n * 0.7) @ leant
+    c.plan = replace(c.plan, direction=leant)
+    extent = ROBOT.cubesat_edge / 2 * np.sum(np.abs(leant))
+    assert c._clear_depth() == pytest.approx(CFG.servo.clear_depth_m + extent - ROBOT.cubesat_edge / 2)
+    assert c._clear_depth() > CFG.servo.clear_depth_m + 0.02
 
 
 def test_full_cycle_kinematic_to_done(controller):
