@@ -239,7 +239,7 @@ class CaptureController:
         self.backoff_best: Optional[Tuple[float, float]] = None   # (farthest distance m, when)
         self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
-        self.leg_failure = ""                       # why the last predicted capture leg failed
+        self.leg_failure = ""                       # why the last predicted capture leg failed (_capture_leg_rotation)
         self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -611,7 +611,6 @@ class CaptureController:
                         # fallback standoff's margin (exp3's 6.7 s at 14 cm touched the cube)
                         why = "transit too long for the first standoff"
                     else:
-                        self.leg_failure = "capture pose out of reach once the base has recoiled"
                         leg_rot = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
                         if leg_rot is None:
                             why = self.leg_failure
@@ -647,8 +646,9 @@ class CaptureController:
         predicted pre-capture state ``q_pre`` (13,), or None when the capture pose is out of reach
         or ill-conditioned once the base has recoiled further (the joint line to ``cap``, the
         capture pose re-solved for where the base ends up) or the servo's straight line there
-        does not reach it (:meth:`_servo_line_rotation`)."""
+        does not reach it (:meth:`_servo_line_rotation`); :attr:`leg_failure` then says why."""
         ap = self.cfg.approach
+        self.leg_failure = "capture pose out of reach once the base has recoiled"
         goal = cap
         for _ in range(ap.predict_iterations):
             qf, _, _, _ = self.simulate_path(q_pre, [goal], limit)

@@ -339,17 +339,15 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     seeds = a.get("ik_seeds")
     if not isinstance(seeds, list):
         raise ConfigError("approach.ik_seeds must be a list of joint vectors")
-    def positive_list(key):
+    def number_list(key, positive=True, empty_ok=True):
         value = a.get(key)
-        if not isinstance(value, list):
-            raise ConfigError(f"approach.{key} must be a list of positive numbers, got {value!r}")
-        return tuple(_vec(f"approach.{key}", value, len(value), positive=True)) if value else ()
-    extra, fallback = positive_list("extra_tilts_rad"), positive_list("fallback_tilts_rad")
-    standoffs = positive_list("fallback_standoffs_m")
-    azimuths = a.get("lean_azimuths_rad")
-    if not isinstance(azimuths, list) or not azimuths:
-        raise ConfigError(f"approach.lean_azimuths_rad must be a non-empty list of angles (rad), got {azimuths!r}")
-    azimuths = tuple(_vec("approach.lean_azimuths_rad", azimuths, len(azimuths)))
+        if not isinstance(value, list) or not (value or empty_ok):
+            kind = ("positive numbers" if positive else "numbers") + ("" if empty_ok else ", not empty")
+            raise ConfigError(f"approach.{key} must be a list of {kind}, got {value!r}")
+        return tuple(_vec(f"approach.{key}", value, len(value), positive=positive)) if value else ()
+    extra, fallback = number_list("extra_tilts_rad"), number_list("fallback_tilts_rad")
+    standoffs = number_list("fallback_standoffs_m")
+    azimuths = number_list("lean_azimuths_rad", positive=False, empty_ok=False)
     tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
         raise ConfigError("approach.extra_tilts_rad then approach.fallback_tilts_rad must rise above "
