@@ -14,6 +14,8 @@ Yoshida); ``H* = H_m − H_bmᵀ H_b⁻¹ H_bm`` is the free-flying inertia (Xu 
 """
 from __future__ import annotations
 
+import functools
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Optional, Tuple
@@ -107,7 +109,7 @@ def _finite(name: str, value, length: int) -> np.ndarray:
         raise ModelError(f"{name} must be {length} numbers, got {value!r}") from None
     if v.shape != (length,):
         raise ModelError(f"{name} must have {length} values, got {v.shape[0]}")
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         raise ModelError(f"{name} contains NaN or inf: {v.tolist()}")
     return v
 
@@ -115,7 +117,7 @@ def _finite(name: str, value, length: int) -> np.ndarray:
 def check_q(model: pin.Model, q) -> np.ndarray:
     """Validate a configuration vector (length nq, finite, unit quaternion)."""
     q = _finite("q", q, model.nq)
-    if abs(np.linalg.norm(q[3:7]) - 1.0) > 1e-6:
+    if abs(math.sqrt(float(q[3:7] @ q[3:7])) - 1.0) > 1e-6:
         raise ModelError(f"q's base quaternion is not unit (norm {np.linalg.norm(q[3:7]):.6g})")
     return q
 
@@ -127,10 +129,30 @@ def frame_pose(model: pin.Model, data: pin.Data, q, frame: str) -> pin.SE3:
     return pin.updateFramePlacement(model, data, fid)
 
 
+def _symmetric(upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix whose upper triangle is ``upper``'s (CRBA fills only that one; what
+    lies below it is not part of the result)."""
+    full = np.array(upper)
+    lower = _lower_indices(full.shape[0])
+    full[lower] = full.T[lower]
+    return full
+
+
+@functools.lru_cache(maxsize=None)
+def _lower_indices(n: int) -> Tuple[np.ndarray, np.ndarray]:
+    return np.tril_indices(n, -1)
+
+
 def mass_matrix(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     """Full symmetric joint-space mass matrix (12×12) at ``q`` (CRBA fills the upper triangle)."""
+    return _symmetric(pin.crba(model, data, check_q(model, q)))
+
+
+def base_blocks(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.ndarray]:
+    """(H_b 6×6, H_bm 6×n): the base rows of the mass matrix at ``q`` (what the zero-momentum
+    base reaction needs, without the arm block)."""
     upper = pin.crba(model, data, check_q(model, q))
-    return np.triu(upper) + np.triu(upper, 1).T
+    return _symmetric(upper[:BASE, :BASE]), upper[:BASE, BASE:].copy()
 
 
 def momentum_blocks(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,9 +177,7 @@ def generalized_jacobian(model: pin.Model, data: pin.Data, q, frame: str = "tcp"
                          reference=LOCAL_WORLD_ALIGNED) -> np.ndarray:
     """J* (6×n): twist of ``frame`` per joint rate with the base free and zero momentum."""
     q = check_q(model, q)
-    upper = pin.crba(model, data, q)
-    h_b = np.triu(upper[:BASE, :BASE]) + np.triu(upper[:BASE, :BASE], 1).T
-    h_bm = upper[:BASE, BASE:]
+    h_b, h_bm = base_blocks(model, data, q)
     pin.computeJointJacobians(model, data, q)
     jac = pin.getFrameJacobian(model, data, frame_id(model, frame), reference)
     return jac[:, BASE:] - jac[:, :BASE] @ np.linalg.solve(h_b, h_bm)

@@ -33,6 +33,7 @@ Besides the plain law, :func:`resolve_rates` applies, in this order:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
@@ -79,7 +80,7 @@ def tcp_pose(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.ndarra
 def base_rate_map(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     """−H_b⁻¹ H_bm (6×6): base twist (base_link axes: v0 m/s, w0 rad/s) per joint rate, zero
     momentum. Rows 3..5 (B) are the base angular velocity per joint rate."""
-    h_b, h_bm, _ = dyn.momentum_blocks(model, data, q)
+    h_b, h_bm = dyn.base_blocks(model, data, q)
     return -np.linalg.solve(h_b, h_bm)
 
 
@@ -92,46 +93,72 @@ def free_floating_step(model: pin.Model, data: pin.Data, q, rates, dt: float) ->
 
 def base_rotation_angle(q) -> float:
     """Angle (rad) of the base's rotation from the world axes in the configuration ``q`` (13,)."""
-    return float(np.linalg.norm(pin.log3(pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix())))
+    return norm(pin.log3(pin.Quaternion(np.asarray(q[3:7])).toRotationMatrix()))
+
+
+def _floats3(v) -> Tuple[float, float, float]:
+    x, y, z = np.asarray(v, dtype=float).reshape(3).tolist()
+    return x, y, z
+
+
+def _cross(a, b) -> Tuple[float, float, float]:
+    """a × b of two 3-tuples of floats."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+def _unit(v) -> Tuple[float, float, float]:
+    """A 3-tuple of floats scaled to unit length (NaNs for a zero vector, as numpy gives)."""
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n == 0.0:
+        return math.nan, math.nan, math.nan
+    return v[0] / n, v[1] / n, v[2] / n
 
 
 def cross3(a, b) -> np.ndarray:
     """a × b of two 3-vectors (np.cross is ~10× slower on single vectors; the IK calls it a lot)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return np.array(_cross(_floats3(a), _floats3(b)))
+
+
+def norm(v) -> float:
+    """Euclidean norm of a 1-D float vector: the value of ``np.linalg.norm`` (√(v·v)) without
+    its per-call overhead (the plan's IK and predictions call it ~10⁵ times)."""
+    v = np.asarray(v, dtype=float)
+    return math.sqrt(float(v @ v))
+
+
+def _perpendicular_rows(a) -> Tuple[Tuple[float, float, float], Tuple[float, float, float]]:
+    helper = (1.0, 0.0, 0.0) if abs(a[0]) < 0.9 else (0.0, 1.0, 0.0)
+    b1 = _unit(_cross(a, helper))
+    return b1, _cross(a, b1)
 
 
 def perpendicular_basis(axis) -> np.ndarray:
     """2×3: two unit rows orthogonal to ``axis`` and to each other."""
-    a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    b1 = cross3(a, helper)
-    b1 /= np.linalg.norm(b1)
-    return np.array([b1, cross3(a, b1)])
+    return np.array(_perpendicular_rows(_unit(_floats3(axis))))
 
 
 def axis_alignment_rate(tool_axis, desired_axis, gain: float, max_rate: float) -> np.ndarray:
     """Angular velocity (rad/s, world) turning ``tool_axis`` onto ``desired_axis``: gain · angle
     about ``tool_axis × desired_axis``, at most ``max_rate``; no roll about the tool axis."""
-    a = np.asarray(tool_axis, dtype=float)
-    d = np.asarray(desired_axis, dtype=float)
-    a, d = a / np.linalg.norm(a), d / np.linalg.norm(d)
-    c = cross3(a, d)
-    s = np.linalg.norm(c)
-    angle = float(np.arctan2(s, np.dot(a, d)))
+    a, d = _unit(_floats3(tool_axis)), _unit(_floats3(desired_axis))
+    c = _cross(a, d)
+    s = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+    cos = a[0] * d[0] + a[1] * d[1] + a[2] * d[2]
+    angle = math.atan2(s, cos)
     if s < 1e-9:
-        if np.dot(a, d) > 0:
+        if cos > 0:
             return np.zeros(3)
-        c, s = perpendicular_basis(a)[0], 1.0  # opposite: turn about any perpendicular axis
+        c, s = _perpendicular_rows(a)[0], 1.0  # opposite: turn about any perpendicular axis
     rate = min(gain * angle, max_rate)
-    return c / s * rate
+    return np.array(c) / s * rate
 
 
 def axis_angle_error(tool_axis, desired_axis) -> float:
     """Angle (rad) between two directions."""
-    a = np.asarray(tool_axis, dtype=float)
-    d = np.asarray(desired_axis, dtype=float)
-    return float(np.arctan2(np.linalg.norm(cross3(a, d)), np.dot(a, d)))
+    a, d = _floats3(tool_axis), _floats3(desired_axis)
+    c = _cross(a, d)
+    return math.atan2(math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]),
+                      a[0] * d[0] + a[1] * d[1] + a[2] * d[2])
 
 
 def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
@@ -139,13 +166,13 @@ def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
     target (columns of ``face_axes``, world) perpendicular to it that is nearest ``tool_y``: the
     square cage then sits square to a cube approached along a face normal, with the least roll."""
     x = np.asarray(direction, dtype=float)
-    x = x / np.linalg.norm(x)
+    x = x / norm(x)
     best, best_dot = None, -np.inf
     for k in range(3):
         for sign in (1.0, -1.0):
             c = sign * np.asarray(face_axes, dtype=float)[:, k]
             c = c - np.dot(c, x) * x
-            n = np.linalg.norm(c)
+            n = norm(c)
             if n < 0.5:
                 continue
             c = c / n
@@ -154,7 +181,7 @@ def face_aligned_rotation(direction, tool_y, face_axes=np.eye(3)) -> np.ndarray:
                 best, best_dot = c, d
     if best is None:
         best = perpendicular_basis(x)[0]
-    return np.column_stack([x, best, np.cross(x, best)])
+    return np.column_stack([x, best, cross3(x, best)])
 
 
 def cage_rotation(direction, tool_y, face_axes, half_edge: float, roll_step_rad: float = np.radians(2.0),
@@ -172,12 +199,14 @@ def cage_rotation(direction, tool_y, face_axes, half_edge: float, roll_step_rad:
     aligned = face_aligned_rotation(direction, tool_y, axes)
     x, y0 = aligned[:, 0], aligned[:, 1]
     best, best_h = aligned, half_extent(aligned)
-    for roll in np.arange(roll_step_rad, np.pi / 2, roll_step_rad):
-        y = np.cos(roll) * y0 + np.sin(roll) * np.cross(x, y0)
-        rot = np.column_stack([x, y, np.cross(x, y)])
-        h = half_extent(rot)
+    # every roll at once: the cage's y and z (rows) and the silhouette's half extent per roll
+    rolls = np.arange(roll_step_rad, np.pi / 2, roll_step_rad)
+    ys = np.cos(rolls)[:, None] * y0 + np.sin(rolls)[:, None] * cross3(x, y0)
+    zs = np.cross(x, ys)
+    extents = half_edge * np.maximum(np.abs(ys @ axes).sum(axis=1), np.abs(zs @ axes).sum(axis=1))
+    for k, h in enumerate(extents.tolist()):       # the first roll that is better by 1e-9
         if h < best_h - 1e-9:
-            best, best_h = rot, h
+            best, best_h = np.column_stack([x, ys[k], zs[k]]), h
     if half_extent(aligned) <= best_h + prefer_within_m:
         return aligned, half_extent(aligned)
     # of the roll's four symmetric choices, the one nearest tool_y
@@ -386,39 +415,43 @@ def solve_ik(model: pin.Model, data: pin.Data, joints0, target_position, target_
     lim = joint_limit - settings.limit_margin_rad
     joints = np.clip(np.asarray(joints0, dtype=float).copy(), -lim, lim)
     target = np.asarray(target_position, dtype=float)
-    axis = None if target_axis is None else np.asarray(target_axis, dtype=float) / np.linalg.norm(target_axis)
+    axis = None if target_axis is None else np.asarray(target_axis, dtype=float) / norm(target_axis)
+    rot_goal = None if target_rotation is None else np.asarray(target_rotation, dtype=float)
     fid = dyn.frame_id(model, "tcp")
+    weight = settings.axis_weight_m
+    # the task rows (position; then the rotation, or the two axis rows ⊥ the tool) and errors
+    n_rows = 6 if rot_goal is not None else (5 if axis is not None else 3)
+    j = np.empty((n_rows, N_JOINTS))
+    e = np.empty(n_rows)
+    damping = settings.damping ** 2 * np.eye(n_rows)
     pos_err, ang_err = float("inf"), 0.0
     q = dyn.configuration(base_position, base_quaternion, joints)
     for it in range(settings.iterations + 1):
         q[7:] = joints                      # the base part of q (7) stays
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
+        # the frame Jacobian; it also updates data.oMf[fid] (forward kinematics)
+        jac = pin.computeFrameJacobian(model, data, q, fid, dyn.LOCAL_WORLD_ALIGNED)[:, dyn.BASE:]
         pose = data.oMf[fid]
-        jac = pin.getFrameJacobian(model, data, fid, dyn.LOCAL_WORLD_ALIGNED)[:, dyn.BASE:]
-        e_pos = target - pose.translation
-        pos_err = float(np.linalg.norm(e_pos))
-        rows, err = [jac[:3]], [e_pos]
+        e[:3] = target - pose.translation
+        j[:3] = jac[:3]
+        pos_err = norm(e[:3])
         ang_err = 0.0
-        if target_rotation is not None:
-            e_rot = pin.log3(np.asarray(target_rotation) @ pose.rotation.T)
-            ang_err = float(np.linalg.norm(e_rot))
-            rows.append(settings.axis_weight_m * jac[3:])
-            err.append(settings.axis_weight_m * e_rot)
+        if rot_goal is not None:
+            e_rot = pin.log3(rot_goal @ pose.rotation.T)
+            ang_err = norm(e_rot)
+            j[3:] = weight * jac[3:]
+            e[3:] = weight * e_rot
         elif axis is not None:
             tool = pose.rotation[:, 0]
             ang_err = axis_angle_error(tool, axis)
             perp = perpendicular_basis(tool)
-            rows.append(settings.axis_weight_m * perp @ jac[3:])
-            err.append(settings.axis_weight_m * perp @ axis_alignment_rate(tool, axis, 1.0, np.pi))
+            j[3:] = weight * perp @ jac[3:]
+            e[3:] = weight * perp @ axis_alignment_rate(tool, axis, 1.0, np.pi)
         if (pos_err < settings.position_tolerance_m and ang_err < settings.axis_tolerance_rad) \
                 or it == settings.iterations:
             break
-        j = np.vstack(rows)
-        e = np.concatenate(err)
-        step = j.T @ np.linalg.solve(j @ j.T + settings.damping ** 2 * np.eye(j.shape[0]), e)
-        norm = np.linalg.norm(step)
-        if norm > settings.max_step_rad:
-            step *= settings.max_step_rad / norm
+        step = j.T @ np.linalg.solve(j @ j.T + damping, e)
+        length = norm(step)
+        if length > settings.max_step_rad:
+            step *= settings.max_step_rad / length
         joints = np.clip(joints + step, -lim, lim)
     return joints, pos_err, ang_err
