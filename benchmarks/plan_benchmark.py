@@ -2,7 +2,7 @@
 """Wall time of the APPROACH plan (:meth:`procan_ros.capture_phases.CaptureController.make_plan`)
 from the whole graph's find poses of exp2_1, exp3 and exp5_1.
 
-The inputs are those of the lock-step graph runs of main 774c1d4 at the moment the controller
+The inputs are those of the lock-step graph runs of main c29ddc6 (2026-12-13) at the moment the controller
 planned (the joints, the base pose from /base/odom and the target fix in ``world``; the cube's
 faces along the world axes), rounded as printed. In lock-step runs the sim waits for the plan; in
 real time the arm holds meanwhile, so this is how long a real-time run stands still after the
