@@ -202,6 +202,37 @@ def test_cage_rotation_fits_the_cube_into_the_square_cage():
     assert h < 0.07 - CFG.approach.fit_margin_m          # it fits the 0.14 m cage
 
 
+def test_the_scalar_vector_helpers_agree_with_numpy():
+    """The planner's 3-vector helpers (written on floats to shed numpy's per-call overhead) give
+    numpy's values, the degenerate cases included; the base rows of the mass matrix are CRBA's
+    upper triangle, mirrored."""
+    rng = np.random.default_rng(3)
+    for a, b in rng.normal(size=(20, 2, 3)):
+        assert rmrc.norm(a) == np.linalg.norm(a)
+        np.testing.assert_allclose(rmrc.cross3(a, b), np.cross(a, b), rtol=0, atol=1e-15)
+        ua, ub = a / np.linalg.norm(a), b / np.linalg.norm(b)
+        angle = np.arctan2(np.linalg.norm(np.cross(ua, ub)), ua @ ub)
+        assert rmrc.axis_angle_error(ua, ub) == pytest.approx(angle, abs=1e-12)
+        rate = rmrc.axis_alignment_rate(a, b, 2.0, 0.5)
+        np.testing.assert_allclose(rate, np.cross(ua, ub) / np.linalg.norm(np.cross(ua, ub)) * min(2 * angle, 0.5),
+                                   atol=1e-12)
+        basis = rmrc.perpendicular_basis(a)
+        np.testing.assert_allclose(basis @ basis.T, np.eye(2), atol=1e-12)
+        np.testing.assert_allclose(basis @ ua, 0.0, atol=1e-12)
+    x = np.array([1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(rmrc.axis_alignment_rate(x, x, 1.0, 1.0), np.zeros(3))
+    turn = rmrc.axis_alignment_rate(x, -x, 1.0, 0.7)          # opposite: any perpendicular axis, capped
+    assert np.linalg.norm(turn) == pytest.approx(0.7) and abs(turn @ x) < 1e-12
+    assert np.all(np.isnan(rmrc.perpendicular_basis(np.zeros(3))))
+    for q in (Q, dyn.configuration(joints=rng.uniform(-3, 3, 6))):
+        upper = pin.crba(MODEL, DATA, q).copy()
+        full = np.triu(upper) + np.triu(upper, 1).T
+        np.testing.assert_array_equal(dyn.mass_matrix(MODEL, DATA, q), full)
+        h_b, h_bm = dyn.base_blocks(MODEL, DATA, q)
+        np.testing.assert_array_equal(h_b, full[:6, :6])
+        np.testing.assert_array_equal(h_bm, full[:6, 6:])
+
+
 def test_bad_inputs_are_refused():
     with pytest.raises(ValueError):
         _resolve(linear=(np.nan, 0, 0))
