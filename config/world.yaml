@@ -4,7 +4,11 @@ physics:
   control_period_s: 0.02          # world publishes joint states / odom and consumes pulses at 50 Hz
   real_time_factor: 1.0           # 0 = as fast as possible
   lockstep: false                 # advance a control period only after its servo pulses arrived
-  lockstep_timeout_s: 5.0         # wall time to wait for a period's pulses before stepping anyway
+  # wall time to wait for a period's pulses (or perception) before stepping anyway: longer than
+  # the controller's longest plan (3-5 s on an idle core, a failing search ~10 s, more under
+  # load), so that a lock-step run waits for its plans, as it should (at 5 s the world stepped on
+  # with held pulses during exp1, exp2, exp4, exp5 and exp5_1's plans)
+  lockstep_timeout_s: 30.0
   lockstep_perception: false      # lock-step also waits, after each camera frame, until range_fusion has processed it
 camera:
   rate_hz: 15.0

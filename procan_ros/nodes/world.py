@@ -321,6 +321,13 @@ class WorldNode(Node):
                     self.pub_joints.publish(self._joint_state(s, s.joint_position))
                     self.pub_odom.publish(self._odometry(s))
             self.pulses_consumed = self.pulses_received
+            # t = 0's camera frame and laser reading went out before the graph had closed its
+            # loop, and range_fusion never reports the frame (it waited lockstep_timeout_s in every
+            # run): a measurement not done with by now is not waited for
+            if self.image_published is not None and self.image_acked < self.image_published - 1e-9:
+                self.image_published = None
+            if self.laser_published is not None and self.laser_acked < self.laser_published - 1e-9:
+                self.laser_published = None
             self.wall_start = time.monotonic()
         while rclpy.ok():
             self.world.advance(self.period)
