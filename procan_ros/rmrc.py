@@ -198,7 +198,8 @@ def cage_rotation(direction, tool_y, face_axes, half_edge: float, roll_step_rad:
         return float(half_edge * np.max(np.abs(rot[:, 1:].T @ axes).sum(axis=1)))
     aligned = face_aligned_rotation(direction, tool_y, axes)
     x, y0 = aligned[:, 0], aligned[:, 1]
-    best, best_h = aligned, half_extent(aligned)
+    aligned_h = half_extent(aligned)
+    best, best_h = aligned, aligned_h
     # every roll at once: the cage's y and z (rows) and the silhouette's half extent per roll
     rolls = np.arange(roll_step_rad, np.pi / 2, roll_step_rad)
     ys = np.cos(rolls)[:, None] * y0 + np.sin(rolls)[:, None] * cross3(x, y0)
@@ -207,8 +208,8 @@ def cage_rotation(direction, tool_y, face_axes, half_edge: float, roll_step_rad:
     for k, h in enumerate(extents.tolist()):       # the first roll that is better by 1e-9
         if h < best_h - 1e-9:
             best, best_h = np.column_stack([x, ys[k], zs[k]]), h
-    if half_extent(aligned) <= best_h + prefer_within_m:
-        return aligned, half_extent(aligned)
+    if aligned_h <= best_h + prefer_within_m:
+        return aligned, aligned_h
     # of the roll's four symmetric choices, the one nearest tool_y
     choices = [best @ pin.exp3(np.array([k * np.pi / 2, 0.0, 0.0])) for k in range(4)]
     best = max(choices, key=lambda r: float(np.dot(r[:, 1], tool_y)))
