@@ -103,6 +103,18 @@ common:
     settle_look_after_s: 0.3
     settle_look_gain: 2.0
     settle_look_rate_rad_s: 0.5
+    # No feasible approach from where the target was found (once a track; '' aborts at once): the
+    # joints' straight line to this pose of robot.yaml, its wrist turned to keep the laser on the
+    # fix, then a look at the target until an estimate carries the cube's attitude (at most
+    # reposition_look_s), and the plan is made again. Zero momentum makes the base's attitude a
+    # function of the joints' path, so retracing the scan's rise turns the base back: exp4, found
+    # at the look-out with the heavy base pitched 0.27 rad, has no capture pose in reach there
+    # (the shoulder 2.7 cm further from it); back at stowed the base is within 0.04 rad of its
+    # start. The view from there also tells the yawed cube's attitude, without which no approach
+    # fits it. Not taken when the line comes within approach.clearance_m of the cube, or when it
+    # is not predicted to turn the base back.
+    reposition_pose: stowed
+    reposition_look_s: 3.0
 
   approach:
     # Candidate approach directions (unit, world; the tool comes in along it): face normals of an

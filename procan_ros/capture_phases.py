@@ -9,6 +9,10 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
   A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
   one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
+  No feasible approach from where the target was found: once a track, the joints' straight
+  line back to ``scan.reposition_pose`` (stowed; zero momentum: retracing the scan's rise turns
+  the base back), the wrist turned to keep the laser on the fix, a look there for the cube's
+  attitude (``scan.reposition_look_s``), and the plan again; a second failure → ABORT.
 * **APPROACH** — deliberative: inverse kinematics (:func:`procan_ros.rmrc.solve_ik`, base held)
   of a pre-capture pose ``approach.standoff_m`` before the target along an approach direction
   (``approach.fallback_standoffs_m`` when nothing is feasible there, or for a transit predicted
@@ -206,6 +210,7 @@ class CaptureController:
         self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
                                           base_mass)
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
+        self.reposition_pose = robot.pose(config.scan.reposition_pose) if config.scan.reposition_pose else None
         self.payload_model = payload_model(self.model, robot.cubesat_mass, robot.cubesat_edge)
         self.payload_data = self.payload_model.createData()
         self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
@@ -239,6 +244,10 @@ class CaptureController:
         self.backoff_best: Optional[Tuple[float, float]] = None   # (farthest distance m, when)
         self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
+        self.reposition_goal: Optional[np.ndarray] = None   # SCAN: joints the arm goes back to, to plan there
+        self.reposition_look_until: Optional[float] = None  # ... then looks at the target until then
+        self.repositioned = False                   # ... once a track (a second plan failing aborts)
+        self.orientation_known = False              # the last estimate taken carried the cube's attitude
         self.leg_failure = ""                       # why the last predicted capture leg failed (_capture_leg_rotation)
         self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
@@ -284,6 +293,7 @@ class CaptureController:
         if jump is not None:
             return jump
         ori = inp.estimate.orientation
+        self.orientation_known = ori is not None
         if ori is not None:
             o = np.asarray(ori, dtype=float).reshape(-1)
             if o.shape == (4,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 1e-6:
@@ -743,7 +753,15 @@ class CaptureController:
     def _scan(self, inp, q, qd, rot, problem):
         now = inp.time
         sc = self.cfg.scan
-        if problem is None and self._fix_age(now) <= self.cfg.estimate.stale_after_s:
+        fresh = problem is None and self._fix_age(now) <= self.cfg.estimate.stale_after_s
+        if self.reposition_goal is not None:
+            return self._reposition(inp, q)
+        if self.reposition_look_until is not None:
+            if now < self.reposition_look_until and not (fresh and self.orientation_known):
+                return self._reposition(inp, q)
+            self.reposition_look_until = None
+            self.settle_since = None
+        if fresh:
             std = math.sqrt(self.fix_var)       # of the estimate behind the fix (_update_estimate)
             if self.settle_since is None:
                 self.settle_since = now
@@ -765,6 +783,12 @@ class CaptureController:
                 return np.zeros(N_JOINTS), {}
             if plan is None:
                 why = ", ".join(f"{k}: {v}" for k, v in self.plan_rejections.items())
+                self.reposition_goal = self._reposition_goal(q, target, inp.captured)
+                if self.reposition_goal is not None:
+                    self.repositioned = True
+                    self.events.append((now, self.phase.value, f"no feasible approach from here ({why}): "
+                                                               f"the arm back to {sc.reposition_pose}"))
+                    return self._reposition(inp, q)
                 self._enter(Phase.ABORT, now, f"no feasible approach for any direction ({why})")
                 return np.zeros(N_JOINTS), {}
             self.plan, self.plan_target = plan, target.copy()
@@ -811,6 +835,54 @@ class CaptureController:
         if self.reason.startswith("track lost near the target: backing off ("):
             self.reason = "track lost: scanning"
         return rates, {"scan_waypoint": self.scan_index % len(waypoints)}
+
+    def _reposition_goal(self, q, target_world, captured: bool) -> Optional[np.ndarray]:
+        """Where SCAN may take the arm to plan again (None: it may not): j1-j3 of
+        ``scan.reposition_pose`` with the wrist turned so that the laser's beam points at
+        ``target_world`` from there (the base where the joints' line there is predicted to leave
+        it). Once a track; not when the arm is there already, when that line comes within
+        ``approach.clearance_m`` of the cube, or when it is not predicted to turn the base back
+        (exp1's light base, whose cube the scan knocked away: 1.46 rad at the stowed fold)."""
+        if self.reposition_pose is None or self.repositioned:
+            return None
+        limit = self._speed_limit(captured)
+        goal = self.reposition_pose.copy()
+        at, _, _, _ = self.simulate_path(q, [goal], limit)
+        for _ in range(200):      # the look's own law, run to rest (its rates are capped, 0.05 s steps)
+            rates = self._look_at_rates(at, target_world, captured)
+            if np.max(np.abs(rates)) < 1e-3:
+                break
+            at[7:] += 0.05 * rates
+        goal = at[7:].copy()
+        if np.max(np.abs(goal - q[7:])[:3]) < self.cfg.approach.via_tolerance_rad:
+            return None
+        there, _, clear, _ = self.simulate_path(q, [goal], limit, target_world)
+        if clear < self.cfg.approach.clearance_m or \
+                rmrc.base_rotation_angle(there) >= rmrc.base_rotation_angle(q):
+            return None
+        return goal
+
+    def _reposition(self, inp, q) -> Tuple[np.ndarray, dict]:
+        """SCAN after a failed plan: the joints' straight line to :attr:`reposition_goal`
+        (approach gains and speed; zero momentum: retracing the scan's rise turns the base back),
+        then the wrist keeps the laser on the fix (:meth:`_look_at_rates`) for up to
+        ``scan.reposition_look_s`` or until a fresh estimate carries the cube's attitude; the next
+        fresh estimate is then planned on."""
+        now, ap, sc = inp.time, self.cfg.approach, self.cfg.scan
+        joints = np.asarray(inp.joint_position, float)
+        if self.reposition_goal is not None and np.max(np.abs(self.reposition_goal - joints)) < ap.via_tolerance_rad:
+            self.reposition_goal = None
+            self.reposition_look_until = now + sc.reposition_look_s
+            self.events.append((now, self.phase.value, f"at {sc.reposition_pose}, the base turned "
+                                f"{rmrc.base_rotation_angle(q):.3f} rad: looking at the target"))
+        if self.reposition_goal is not None:
+            self.reason = f"no feasible approach from here: the arm back to {sc.reposition_pose}"
+            return rmrc.joint_space_rates(joints, self.reposition_goal, self._speed_limit(inp.captured),
+                                          ap.speed_fraction, ap.gain, self.robot.joint_limit,
+                                          self.cfg.rmrc.limit_stop_margin_rad,
+                                          min_speed_fraction=ap.cruise_fraction), {"repositioning": True}
+        self.reason = f"at {sc.reposition_pose}: looking at the target"
+        return self._look_at_rates(q, self.target_world, inp.captured), {"repositioning": True}
 
     def _look_at_rates(self, q, target_world, captured: bool) -> np.ndarray:
         """Wrist rates (rad/s; j1-j3 held) turning the laser's beam (its +x) onto ``target_world``

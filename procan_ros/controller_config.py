@@ -90,6 +90,8 @@ class ScanSettings:
     settle_look_after_s: float    # a track still settling after this long: the wrist turns the laser onto the fix
     settle_look_gain: float       # 1/s (0: the wrist holds too)
     settle_look_rate_rad_s: float # at most this fast
+    reposition_pose: str          # no plan from where the target was found: the arm back to this pose of robot.yaml, then plan again ("": abort)
+    reposition_look_s: float      # ... there looking at the target at most this long for its attitude
 
 
 @dataclass(frozen=True)
@@ -323,12 +325,15 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                 tuple(_vec(f"scan.{waypoints_key}[{i}]", w, len(names)) for i, w in enumerate(wps)))
     joints, waypoints = sweep("joints", "waypoints")
     rescan_joints, rescan_waypoints = sweep("rescan_joints", "rescan_waypoints")
+    reposition = s.get("reposition_pose")
+    if not isinstance(reposition, str):
+        raise ConfigError(f"scan.reposition_pose must be a pose name of config/robot.yaml or '', got {reposition!r}")
     scan = _build(ScanSettings, s, "scan.",
-                  {"joints": joints, "waypoints": waypoints,
+                  {"joints": joints, "waypoints": waypoints, "reposition_pose": reposition,
                    "rescan_joints": rescan_joints, "rescan_waypoints": rescan_waypoints},
                   speed_fraction={"positive": True, "upper": 1.0},
                   settle_look_after_s={"nonneg": True}, settle_look_gain={"nonneg": True},
-                  settle_look_rate_rad_s={"nonneg": True})
+                  settle_look_rate_rad_s={"nonneg": True}, reposition_look_s={"nonneg": True})
 
     a = _section(merged, "approach")
     dirs = a.get("directions")

@@ -64,7 +64,8 @@ class RangeFusionEstimate:
     tracker's model. ``detector``: boxes from the shipped detector on the rendered camera image
     instead (its best box scoring >= 0.25, as range_fusion takes it; ~4× the wall time)."""
 
-    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False):
+    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False,
+                 orientation_max_std_rad: float = 0.05):
         from world_sweep import _true_box  # test-only detector stand-in
         self._box = _true_box
         self.detector = None
@@ -81,6 +82,9 @@ class RangeFusionEstimate:
         self.pixel_std = pixel_std
         self.rng = np.random.default_rng(seed)
         self.last: Optional[TargetEstimate] = None
+        # the cube's attitude goes with the estimate only this certain (as the controller node
+        # reads /target/estimate: estimate_from_message)
+        self.orientation_max_std_rad = orientation_max_std_rad
 
     def __call__(self, world: ZeroGWorld, state, rng, noise_std) -> Optional[TargetEstimate]:
         t = state.time
@@ -106,9 +110,11 @@ class RangeFusionEstimate:
         if publish:  # as range_fusion's _publish_estimate: world → base_link
             est = self.tracker.published(t)
             base_rot = Rotation.from_quat(state.base_quaternion).as_matrix()
+            rot_std = float(np.sqrt(np.max(np.diag(est.orientation_covariance))))
+            orientation = Rotation.from_matrix(base_rot.T @ est.orientation).as_quat() \
+                if rot_std < self.orientation_max_std_rad else None
             self.last = TargetEstimate(base_rot.T @ (est.position - state.base_position),
-                                       base_rot.T @ est.covariance @ base_rot, t, True,
-                                       Rotation.from_matrix(base_rot.T @ est.orientation).as_quat())
+                                       base_rot.T @ est.covariance @ base_rot, t, True, orientation)
         return self.last
 
     def _detect(self, world: ZeroGWorld) -> Optional[tuple]:
@@ -197,7 +203,8 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
     controller = CaptureController(robot, cfg, sc.base_mass, reach=_REACH_CACHE[sc.base_mass])
     world = ZeroGWorld(sc, robot, servo)
     if estimate_fn is None and estimator != "truth":
-        estimate_fn = RangeFusionEstimate(world, seed=seed, detector=estimator == "detector")
+        estimate_fn = RangeFusionEstimate(world, seed=seed, detector=estimator == "detector",
+                                          orientation_max_std_rad=cfg.estimate.orientation_max_std_rad)
     driver = ServoDriverCore(robot, servo, command_period=period, fixed_period=True)
     rng = np.random.default_rng(seed)
     limit = time_limit if time_limit is not None else sc.time_limit

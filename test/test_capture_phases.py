@@ -620,6 +620,77 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
         assert ROBOT.cubesat_edge / 2 * np.max(np.abs(r[:, 1:].T @ c.target_axes).sum(axis=1)) <= half + 1e-9
 
 
+EXP4_TARGET = np.array([0.367, -0.248, 0.423])
+# exp4's find pose in a lock-step graph run (2026-12-14): the look-out, the base pitched 0.267 rad
+EXP4_FOUND = (np.array([0.0, 2.9974, 1.4145, 2.4911, 2.3226, 0.0064]), np.array([0.0075, 0.0009, -0.0033]),
+              np.array([-0.0068, 0.1329, 0.0128, 0.991]))
+
+
+class YawedCubePlant(KinematicPlant):
+    """exp4's cube, yawed 45° about z; its attitude goes with the estimate when ``attitude``."""
+
+    def __init__(self, controller, attitude=True):
+        joints, base_p, base_q = EXP4_FOUND
+        super().__init__(controller, joints, target=EXP4_TARGET)
+        self.q[:3], self.q[3:7] = base_p, base_q / np.linalg.norm(base_q)
+        self.attitude = attitude
+
+    def estimate(self, visible=True, stamp=None, position=None):
+        est = super().estimate(visible, stamp, position)
+        if est is not None and self.attitude:
+            rot = pin.Quaternion(self.q[3:7]).toRotationMatrix()
+            cube = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
+            est = replace(est, orientation=pin.Quaternion(rot.T @ cube).coeffs())
+        return est
+
+
+def test_no_approach_from_the_look_out_takes_the_arm_back_and_plans_there(controller):
+    """exp4's cube found from the look-out: with the base pitched 0.27 rad no capture pose is in
+    reach, so SCAN takes the joints' line back to the stowed fold (zero momentum: the base turns
+    back with it), looking at the target at the end, and the plan made there is taken."""
+    plant = YawedCubePlant(fresh(controller))
+    assert rmrc.base_rotation_angle(plant.q) > 0.26
+    out = plant.step()
+    assert out.phase == "SCAN" and out.info.get("repositioning"), out.reason
+    assert any("no feasible approach from here" in e[2] for e in controller.events)
+    for _ in range(int(6.0 / DT)):
+        out = plant.step()
+        assert np.all(np.abs(out.rates) <= ROBOT.velocity_limit + 1e-12)
+        if out.phase != "SCAN":
+            break
+    assert out.phase == "APPROACH", out.reason
+    assert np.max(np.abs(plant.q[7:10] - STOWED[:3])) < CFG.approach.via_tolerance_rad
+    assert rmrc.base_rotation_angle(plant.q) < 0.05         # turned back (0.035 rad)
+    assert controller.plan is not None and controller.plan.clearance >= CFG.approach.clearance_m
+
+
+def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatch):
+    """No plan anywhere: one reposition (the look there ends after scan.reposition_look_s
+    without the cube's attitude), then ABORT with the planner's reasons; and none where the line
+    back would come within approach.clearance_m of the cube."""
+    c = fresh(controller)
+    monkeypatch.setattr(c, "make_plan", lambda target, inp: None)
+    plant = YawedCubePlant(c, attitude=False)
+    phases = []
+    for _ in range(int(10.0 / DT)):
+        out = plant.step()
+        phases.append(out.phase)
+        if out.phase == "ABORT":
+            break
+    assert out.phase == "ABORT" and "no feasible approach for any direction" in out.reason
+    assert sum("no feasible approach from here" in e[2] for e in c.events) == 1
+    looked = [e for e in c.events if "looking at the target" in e[2]]
+    assert len(looked) == 1 and plant.t - looked[0][0] >= CFG.scan.reposition_look_s - DT
+    c.reset()
+    joints, base_p, base_q = EXP4_FOUND
+    q = dyn.configuration(base_p, base_q / np.linalg.norm(base_q), joints)
+    assert c._reposition_goal(q, EXP4_TARGET, False) is not None
+    # a cube on the way: where the stowed fold's wrist passes
+    on_the_way = dyn.frame_pose(c.model, c.data, dyn.configuration(base_p, base_q / np.linalg.norm(base_q),
+                                                                   STOWED), "link5").translation
+    assert c._reposition_goal(q, on_the_way, False) is None
+
+
 LIGHT = ROBOT.base_mass("light")
 EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front
 
