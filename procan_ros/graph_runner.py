@@ -71,6 +71,7 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
     # /joint_states subscribers before t = 0: recorder, servo_driver, commander, the runner's
     # monitor (+ range_fusion with the capture controller)
     perception = opts.commander in PERCEPTION_COMMANDERS
+    period = float(scenario.world["physics"]["control_period_s"])
     world = {"scenario": str(scenario.path), "startup.min_subscribers": 5 if perception else 4,
              "startup.wait_all_topics": True}
     if perception:  # the detector loads torch, the controller computes its reach bound
@@ -88,7 +89,9 @@ def graph(scenario: Scenario, run_dir: Path, opts: RunOptions) -> List[NodeSpec]
              NodeSpec("commander", opts.commander, opts.commander,
                       {"base_mass": str(scenario.base_mass),
                        # lock-step: the world waits for the plan (deterministic); real time: plan in a thread
-                       "background_planning": not opts.lockstep} if perception else {}),
+                       "background_planning": not opts.lockstep,
+                       # lock-step: a cycle's estimate is set by the stamps, not by arrival order
+                       "estimate_min_age_s": 1.5 * period if opts.lockstep else 0.0} if perception else {}),
              NodeSpec("world", "world", "world", world)]
     if perception:
         specs[2:2] = [NodeSpec("detector", "detector", "detector", {}),

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 from typing import Iterator, Optional, Sequence, Tuple
 
+import yaml
 from rclpy.serialization import deserialize_message
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -31,7 +32,7 @@ from procan_ros import dynamics as dyn  # noqa: E402
 from procan_ros.bag_io import open_reader  # noqa: E402
 from procan_ros.capture_phases import CaptureController, ControlInput, ControlOutput  # noqa: E402
 from procan_ros.controller_config import ControllerConfig, load_controller_config  # noqa: E402
-from procan_ros.nodes.controller import control_input, estimate_from_message  # noqa: E402
+from procan_ros.nodes.controller import PerceptionInputs, control_input, estimate_from_message  # noqa: E402
 from procan_ros.nodes.node_runtime import message_class, seconds_from_stamp  # noqa: E402
 from procan_ros.reach_bound import reach_bound  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
@@ -40,9 +41,24 @@ from procan_ros.scenario import load_scenario  # noqa: E402
 TOPICS = ("/joint_states", "/base/odom", "/target/estimate", "/target/status", "/tool/captured")
 
 
-def replay_controller(bag_dir, scenario: str, config: Optional[ControllerConfig] = None
+def recorded_min_age(bag_dir) -> float:
+    """The controller's ``estimate_min_age_s`` of the run whose bag is ``bag_dir`` (its
+    ``params/commander.yaml`` beside the bag; 0 when not recorded)."""
+    path = Path(bag_dir).parent / "params" / "commander.yaml"
+    if not path.exists():
+        return 0.0
+    params = yaml.safe_load(path.read_text()) or {}
+    for node in params.values():
+        return float((node or {}).get("ros__parameters", {}).get("estimate_min_age_s", 0.0))
+    return 0.0
+
+
+def replay_controller(bag_dir, scenario: str, config: Optional[ControllerConfig] = None,
+                      min_age_s: Optional[float] = None
                       ) -> Iterator[Tuple[ControlInput, ControlOutput, CaptureController]]:
-    """(input, output, controller) of every replayed cycle of the run recorded in ``bag_dir``."""
+    """(input, output, controller) of every replayed cycle of the run recorded in ``bag_dir``;
+    estimates and the track flag are taken as the node takes them (:class:`PerceptionInputs`,
+    ``min_age_s`` default: the run's own)."""
     robot = load_robot_config()
     cfg = config or load_controller_config()
     sc = load_scenario(scenario, robot)
@@ -52,16 +68,19 @@ def replay_controller(bag_dir, scenario: str, config: Optional[ControllerConfig]
                                                      cfg.reach, sc.base_mass))
     reader = open_reader(bag_dir)
     types = {name: message_class(info.msgtype) for name, info in reader.topics.items() if name in TOPICS}
-    joints = odom = estimate = None
-    tracking = captured = False
+    perception = PerceptionInputs(recorded_min_age(bag_dir) if min_age_s is None else min_age_s)
+    joints = odom = None
+    captured = False
     last = None
     for m in reader.messages([t for t in TOPICS if t in types]):
         msg = deserialize_message(m.data, types[m.topic])
         if m.topic == "/target/estimate":
-            estimate = estimate_from_message(msg, cfg.estimate.orientation_max_std_rad) or estimate
+            est = estimate_from_message(msg, cfg.estimate.orientation_max_std_rad)
+            if est is not None:
+                perception.add_estimate(est)
             continue
         if m.topic == "/target/status":
-            tracking = msg.message == "TRACKING"
+            perception.add_status(msg)
             continue
         if m.topic == "/tool/captured":
             captured = bool(msg.data)
@@ -76,7 +95,7 @@ def replay_controller(bag_dir, scenario: str, config: Optional[ControllerConfig]
         if abs(seconds_from_stamp(odom.header.stamp) - t) > 1e-6 or t == last:
             continue
         last = t
-        inp = control_input(joints, odom, estimate, tracking, captured)
+        inp = control_input(joints, odom, *perception.at(t), captured)
         yield inp, controller.step(inp), controller
 
 

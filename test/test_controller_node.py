@@ -108,3 +108,37 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
     assert counts["estimates_rejected"] == "2", counts
     assert float(counts["reach_max_m"]) > 0.5
     assert "reach" in out
+
+
+def _status(message, image_stamp=None, laser_stamp=None):
+    from diagnostic_msgs.msg import KeyValue
+    values = [KeyValue(key="image_stamp", value="" if image_stamp is None else f"{image_stamp:.6f}"),
+              KeyValue(key="laser_stamp", value="" if laser_stamp is None else f"{laser_stamp:.6f}")]
+    return DiagnosticStatus(name="range_fusion/track", message=message, values=values)
+
+
+def test_a_cycles_estimate_is_set_by_the_stamps_not_by_arrival_order():
+    """PerceptionInputs (no ROS graph): real time takes the latest to arrive; lock-step
+    (min age 1.5 periods) the newest estimate stamped that long before the cycle, and the track
+    flag of the newest status for measurements that old, whatever order they came in."""
+    from procan_ros.capture_phases import TargetEstimate
+    from procan_ros.nodes.controller import PerceptionInputs
+
+    def est(stamp):
+        return TargetEstimate(np.array([0.3, 0.0, 0.4]), np.eye(3) * 1e-6, stamp)
+    latest = PerceptionInputs(0.0)
+    stamped = PerceptionInputs(0.03)
+    for inputs in (latest, stamped):
+        inputs.add_estimate(est(0.06))
+        inputs.add_status(_status("TRACKING", image_stamp=0.06))
+        inputs.add_estimate(est(0.04))          # arrived late
+        inputs.add_status(_status("TRACKING", laser_stamp=0.04))
+        inputs.add_estimate(est(0.08))          # the newest, arrived before the cycle at 0.10
+        inputs.add_status(_status("LOST", image_stamp=0.08))
+    e, tracking = latest.at(0.10)
+    assert e.stamp == 0.08 and not tracking
+    e, tracking = stamped.at(0.10)
+    assert e.stamp == 0.06 and tracking       # 0.08 is younger than 0.03 s at t = 0.10
+    e, tracking = stamped.at(0.11)
+    assert e.stamp == 0.08 and not tracking
+    assert stamped.at(0.05) == (None, False)  # nothing old enough yet

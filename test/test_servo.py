@@ -1,4 +1,5 @@
-"""Servo calibration, plant, power model and the servo driver core (ROS-free)."""
+"""Servo calibration, plant, power model and the servo driver core (ROS-free), and the
+``servo_driver`` node's start-up in this process (this session's isolated ROS environment)."""
 import numpy as np
 import pytest
 
@@ -112,3 +113,30 @@ def test_watchdog_holds_then_resumes_without_a_jump():
     core.command([0.3, 0, 0, 0, 0, 0], 5.0)  # after a hold: one nominal period, not 5 s
     assert core.targets[0] - held[0] == pytest.approx(0.3 * 0.02)
     assert core.watchdog_trips == 1
+
+
+def test_a_command_before_the_start_angles_is_applied_when_they_come():
+    """servo_driver node, in this process (no spinning): a command can overtake the first
+    /joint_states; it is kept and applied when the start angles arrive, so the first command of a
+    lock-step run is not lost (the controller no longer repeats a command that was delivered)."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, Header
+
+    from procan_ros.nodes.node_runtime import stamp_from_seconds
+    from procan_ros.nodes.servo_driver import ServoDriverNode
+    from procan_ros.robot_config import JOINT_NAMES
+    rclpy.init()
+    try:
+        node = ServoDriverNode()
+        sent = []
+        node._publish_pulses = lambda pulses: sent.append(list(pulses))
+        node._on_command(Float64MultiArray(data=[0.0, 0.0, 0.0, 0.1, 0.0, 0.0]))
+        assert sent == [] and not node.core.ready
+        start = [0.0, 2.6, 2.6, 1.5708, 0.0, 0.0]
+        node._on_joints(JointState(header=Header(stamp=stamp_from_seconds(0.0)), name=list(JOINT_NAMES),
+                                   position=start, velocity=[0.0] * 6, effort=[0.0] * 6))
+        assert len(sent) == 1 and node.core.accepted == 1
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

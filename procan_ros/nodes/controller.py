@@ -10,7 +10,11 @@ one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change
 
 Planning takes seconds: with ``background_planning`` (default) it runs in a worker thread and the
 cycle goes on commanding a hold; ``procan run`` in lock-step turns it off, so the world waits for
-the plan and runs stay deterministic.
+the plan and runs stay deterministic. ``estimate_min_age_s`` (0: the latest estimate to arrive;
+lock-step runs: 1.5 control periods) has a cycle take its estimate and track flag by their stamps
+(:class:`PerceptionInputs`), whatever order range_fusion's messages and the world's next state
+arrive in. A state offered again (lock-step start-up) is not stepped twice; its command is sent
+again only if it may have been lost (no subscriber when it went out, or 2 s without an answer).
 
 Never reads ``/target/ground_truth``. An estimate with NaN values or a non-``base_link`` frame
 is dropped and counted (the core then holds or scans; it also ignores stale estimates).
@@ -20,7 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -38,6 +42,7 @@ from procan_ros.nodes.node_runtime import ParameterError, declare, positive, run
 from procan_ros.robot_config import JOINT_NAMES, ConfigError, load_robot_config
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+REPEAT_AFTER_S = 2.0   # wall s: a state offered again this long after its command went out gets it again
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -77,6 +82,61 @@ def control_input(joints: JointState, odom: Odometry, estimate: Optional[TargetE
         estimate=estimate, captured=captured)
 
 
+def status_stamp(msg: DiagnosticStatus) -> float:
+    """The newest measurement stamp (s) a ``/target/status`` says range_fusion is done with
+    (its ``image_stamp``/``laser_stamp``; -1 when none yet)."""
+    newest = -1.0
+    for kv in msg.values:
+        if kv.key in ("image_stamp", "laser_stamp") and kv.value:
+            try:
+                newest = max(newest, float(kv.value))
+            except ValueError:
+                pass
+    return newest
+
+
+class PerceptionInputs:
+    """The estimate and the track flag a control cycle at time ``t`` sees.
+
+    ``min_age_s`` 0 (real time): the latest to arrive. Above 0 (lock-step runs): the newest
+    estimate stamped at least ``min_age_s`` before ``t`` and the track flag of the newest status
+    for measurements that old, so a cycle's inputs are set by the stamps alone, not by whether an
+    estimate from range_fusion or the next state from the world reached the node first (two
+    processes: either order happens). The world publishes a period's state only after
+    range_fusion has reported the measurements before it, so with ``min_age_s`` between one and
+    two control periods every estimate a cycle may take has been published a whole period
+    earlier. Costs one period of latency."""
+
+    def __init__(self, min_age_s: float = 0.0, keep: int = 50):
+        self.min_age_s = float(min_age_s)
+        self.keep = keep
+        self.estimates: list = []     # TargetEstimate, in arrival order
+        self.statuses: list = []      # (measurement stamp s, tracking)
+        self.latest_estimate: Optional[TargetEstimate] = None
+        self.latest_tracking = False
+
+    def add_estimate(self, est: TargetEstimate) -> None:
+        self.latest_estimate = est
+        self.estimates.append(est)
+        del self.estimates[:-self.keep]
+
+    def add_status(self, msg: DiagnosticStatus) -> None:
+        self.latest_tracking = msg.message == "TRACKING"
+        self.statuses.append((status_stamp(msg), self.latest_tracking))
+        del self.statuses[:-self.keep]
+
+    def at(self, t: float) -> Tuple[Optional[TargetEstimate], bool]:
+        """(estimate, tracking) for the cycle at ``t`` (s)."""
+        if self.min_age_s <= 0.0:
+            return self.latest_estimate, self.latest_tracking
+        cutoff = t - self.min_age_s + 1e-9
+        old = [e for e in self.estimates if e.stamp <= cutoff]
+        estimate = max(old, key=lambda e: e.stamp) if old else None
+        seen = [st for st in self.statuses if st[0] <= cutoff]
+        tracking = max(seen, key=lambda st: st[0])[1] if seen else False
+        return estimate, tracking
+
+
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
@@ -86,6 +146,12 @@ class ControllerNode(Node):
         background = declare(self, "background_planning", True,
                              "plan the approach in a worker thread, holding meanwhile (real time); "
                              "false: the cycle waits for the plan (lock-step runs, deterministic)")
+        min_age = positive("estimate_min_age_s", declare(
+            self, "estimate_min_age_s", 0.0,
+            "a cycle at t takes the newest estimate stamped this long before t and the track flag for "
+            "measurements that old (s; 0: the latest to arrive). Lock-step runs: 1.5 control periods, "
+            "so the cycle's inputs do not depend on arrival order"), allow_zero=True)
+        self.perception = PerceptionInputs(min_age)
         self.diag_period = positive("diagnostics_period_s", declare(
             self, "diagnostics_period_s", 1.0, "period of /diagnostics (s, wall)"))
         robot = load_robot_config()
@@ -104,14 +170,14 @@ class ControllerNode(Node):
             f"[{self.core.reach.r_min:.3f}, {self.core.reach.r_max:.3f}] m ({time.monotonic() - t0:.1f} s)")
         self.joints: Optional[JointState] = None
         self.odom: Optional[Odometry] = None
-        self.estimate: Optional[TargetEstimate] = None
-        self.tracking = False
         self.captured = False
         self.last_step_stamp: Optional[float] = None
         self.phase: Optional[str] = None
         self.tool_close: Optional[bool] = None
         self.counts = {"estimates": 0, "estimates_rejected": 0, "joint_states_rejected": 0, "cycles": 0}
         self.last_out = None
+        self.command_unmatched = False    # no subscriber when the last command went out
+        self.command_sent = 0.0           # when it went out (wall, monotonic s)
         self.events_logged = 0
         self.step_ms = []
         self._last_warn = {}
@@ -143,11 +209,11 @@ class ControllerNode(Node):
             self.counts["estimates_rejected"] += 1
             self._warn("estimates_rejected", "/target/estimate dropped: needs finite values in base_link")
             return
-        self.estimate = est
+        self.perception.add_estimate(est)
         self.counts["estimates"] += 1
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
-        self.tracking = msg.message == "TRACKING"
+        self.perception.add_status(msg)
 
     def _on_captured(self, msg: Bool) -> None:
         self.captured = bool(msg.data)
@@ -173,23 +239,29 @@ class ControllerNode(Node):
         if abs(seconds_from_stamp(self.odom.header.stamp) - t) > 1e-6:
             return
         if t == self.last_step_stamp:
-            # the same state offered again (lock-step start-up: the servo driver may have missed
-            # the first command): repeat the command, do not step the state machine twice
-            if self.last_out is not None:
-                self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in self.last_out.rates]))
+            # the same state offered again (lock-step start-up): do not step the state machine
+            # twice; repeat the command only if no servo driver had matched when it went out, or
+            # if the loop has not closed for REPEAT_AFTER_S (it was lost somewhere). A repeat that
+            # arrives is integrated as one more period (fixed_period), which put a run's servos a
+            # period ahead, or not, from run to run
+            if self.last_out is not None and (self.command_unmatched or
+                                              time.monotonic() - self.command_sent > REPEAT_AFTER_S):
+                self._publish_command(self.last_out.rates)
             return
         self.last_step_stamp = t
-        inp = control_input(self.joints, self.odom, self.estimate, self.tracking, self.captured)
+        inp = control_input(self.joints, self.odom, *self.perception.at(t), self.captured)
         t0 = time.monotonic()
         out = self.core.step(inp)
         self.step_ms.append(1e3 * (time.monotonic() - t0))
         del self.step_ms[:-500]
         self.last_out = out
         self.counts["cycles"] += 1
-        self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in out.rates]))
+        # the tool first: it goes straight to the world, the rates through the servo driver, and
+        # the lock-step world steps on the pulses: so it closes the tool in this period, every run
         if out.tool_close != self.tool_close:
             self.tool_close = out.tool_close
             self.pub_tool.publish(Bool(data=bool(out.tool_close)))
+        self._publish_command(out.rates)
         self._set_phase(out.phase, out.reason, t)
         # events inside a phase (re-plans and the like); phase changes are logged by _set_phase
         events = self.core.events
@@ -199,6 +271,11 @@ class ControllerNode(Node):
             if phase == before:
                 self.get_logger().info(f"t={when:.2f} s {phase}: {text}")
         self.events_logged = len(events)
+
+    def _publish_command(self, rates) -> None:
+        self.command_unmatched = self.pub_cmd.get_subscription_count() == 0
+        self.command_sent = time.monotonic()
+        self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in rates]))
 
     def _set_phase(self, phase: str, reason: str, t: float = 0.0) -> None:
         if phase != self.phase:

@@ -50,6 +50,7 @@ class ServoDriverNode(Node):
         self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
         self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
         self.bad_joint_states = 0
+        self.early_command = None     # the latest command received before the start angles
         self.next_battery = 0.0
         self.next_diag = 0.0
         self._last_warn = -1e9
@@ -67,6 +68,9 @@ class ServoDriverNode(Node):
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         if not self.core.ready:
+            # before the start angles (a command can overtake the first /joint_states): kept,
+            # and applied when they come, so the first command of a lock-step run is not lost
+            self.early_command = msg
             return
         try:
             pulses = self.core.command(msg.data, self.now())
@@ -93,6 +97,9 @@ class ServoDriverNode(Node):
         if not self.core.ready:
             self.core.initialize(msg.position)
             self.get_logger().info("initial joint angles received; waiting for commands")
+            if self.early_command is not None:
+                command, self.early_command = self.early_command, None
+                self._on_command(command)
         if self.core.watchdog(now):
             self.get_logger().warning(
                 f"watchdog: no valid command for {self.core.watchdog_timeout:g} s: holding the arm")

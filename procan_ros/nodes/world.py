@@ -186,6 +186,11 @@ class WorldNode(Node):
         stamp = stamp_from_seconds(t)
         self.pub_clock.publish(Clock(clock=stamp))
         s = w.state()
+        # the capture flag first: a cycle steps on the joint state and odometry of a stamp, and it
+        # should see that stamp's flag (subscriptions on one node are taken in creation order)
+        if s.captured != self._captured_state:
+            self.pub_captured.publish(Bool(data=s.captured))
+            self._captured_state = s.captured
         self.pub_joints.publish(self._joint_state(s, w.measured_joints(s)))
         self.pub_odom.publish(self._odometry(s))
         gt = PoseStamped()
@@ -195,9 +200,6 @@ class WorldNode(Node):
         (gt.pose.orientation.x, gt.pose.orientation.y, gt.pose.orientation.z,
          gt.pose.orientation.w) = map(float, s.target_quaternion)
         self.pub_truth.publish(gt)
-        if s.captured != self._captured_state:
-            self.pub_captured.publish(Bool(data=s.captured))
-            self._captured_state = s.captured
         if t + 1e-9 >= self.next_laser:
             self.next_laser += self.laser_period
             self.publish_range(stamp)
@@ -290,6 +292,8 @@ class WorldNode(Node):
         if self.pub_joints.get_subscription_count() < self.min_subscribers \
                 or self.pub_image.get_subscription_count() < self.min_image_subscribers:
             return False
+        if self.lockstep and self.count_publishers("/servo/pulse_us") < 1:
+            return False     # lock-step: a first pulse message sent before the match would be lost
         outputs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_truth, self.pub_captured,
                    self.pub_image, self.pub_info, self.pub_range, self.pub_diag)
         return not self.wait_all_topics or all(p.get_subscription_count() > 0 for p in outputs)
