@@ -246,6 +246,7 @@ class CaptureController:
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.reposition_goal: Optional[np.ndarray] = None   # SCAN: joints the arm goes back to, to plan there
         self.reposition_look_until: Optional[float] = None  # ... then looks at the target until then
+        self.reposition_since = 0.0                 # ... since when (s; approach.timeout_s bounds the line)
         self.repositioned = False                   # ... once a track (a second plan failing aborts)
         self.orientation_known = False              # the last estimate taken carried the cube's attitude
         self.leg_failure = ""                       # why the last predicted capture leg failed (_capture_leg_rotation)
@@ -761,6 +762,8 @@ class CaptureController:
                 return self._reposition(inp, q)
             self.reposition_look_until = None
             self.settle_since = None
+            if not fresh:   # not seen from there: sweep the wrist from there (the arm stays folded)
+                self.rescan, self.scan_index = True, 0
         if fresh:
             std = math.sqrt(self.fix_var)       # of the estimate behind the fix (_update_estimate)
             if self.settle_since is None:
@@ -785,7 +788,7 @@ class CaptureController:
                 why = ", ".join(f"{k}: {v}" for k, v in self.plan_rejections.items())
                 self.reposition_goal = self._reposition_goal(q, target, inp.captured)
                 if self.reposition_goal is not None:
-                    self.repositioned = True
+                    self.repositioned, self.reposition_since = True, now
                     self.events.append((now, self.phase.value, f"no feasible approach from here ({why}): "
                                                                f"the arm back to {sc.reposition_pose}"))
                     return self._reposition(inp, q)
@@ -875,6 +878,11 @@ class CaptureController:
             self.reposition_look_until = now + sc.reposition_look_s
             self.events.append((now, self.phase.value, f"at {sc.reposition_pose}, the base turned "
                                 f"{rmrc.base_rotation_angle(q):.3f} rad: looking at the target"))
+        if self.reposition_goal is not None and now - self.reposition_since > ap.timeout_s:
+            self.reposition_goal = None
+            self._enter(Phase.ABORT, now, f"the arm did not reach {sc.reposition_pose} within "
+                                          f"{ap.timeout_s:g} s (no feasible approach from where the target was found)")
+            return np.zeros(N_JOINTS), {}
         if self.reposition_goal is not None:
             self.reason = f"no feasible approach from here: the arm back to {sc.reposition_pose}"
             return rmrc.joint_space_rates(joints, self.reposition_goal, self._speed_limit(inp.captured),
@@ -923,6 +931,7 @@ class CaptureController:
             self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
             self.scan_index = 0
             self.rescan = True
+            self.repositioned = False       # a new track may go back to the reposition pose again
             self.backoff_best, self.backoff_blocked = None, False
         else:
             self.reason = f"holding: {problem or 'no fresh estimate'}"

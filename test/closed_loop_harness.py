@@ -110,7 +110,9 @@ class RangeFusionEstimate:
         if publish:  # as range_fusion's _publish_estimate: world → base_link
             est = self.tracker.published(t)
             base_rot = Rotation.from_quat(state.base_quaternion).as_matrix()
-            rot_std = float(np.sqrt(np.max(np.diag(est.orientation_covariance))))
+            # as range_fusion publishes it (base_link, capped) and the node reads it
+            rot_cov = np.minimum(base_rot.T @ est.orientation_covariance @ base_rot, 1e6)
+            rot_std = float(np.sqrt(np.max(np.diag(rot_cov))))
             orientation = Rotation.from_matrix(base_rot.T @ est.orientation).as_quat() \
                 if rot_std < self.orientation_max_std_rad else None
             self.last = TargetEstimate(base_rot.T @ (est.position - state.base_position),

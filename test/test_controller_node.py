@@ -4,6 +4,7 @@ latched topic, bad estimates dropped and counted, bad parameters named at start-
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import rclpy
@@ -142,3 +143,8 @@ def test_a_cycles_estimate_is_set_by_the_stamps_not_by_arrival_order():
     e, tracking = stamped.at(0.11)
     assert e.stamp == 0.08 and not tracking
     assert stamped.at(0.05) == (None, False)  # nothing old enough yet
+    # of equal stamps the last published (range_fusion: the laser's update, then the image's)
+    image_fused = replace(est(0.08), position=np.array([0.31, 0.0, 0.4]))
+    stamped.add_estimate(image_fused)
+    stamped.add_status(_status("TRACKING", image_stamp=0.08))
+    assert stamped.at(0.11) == (image_fused, True)

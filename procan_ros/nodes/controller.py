@@ -14,7 +14,7 @@ the plan and runs stay deterministic. ``estimate_min_age_s`` (0: the latest esti
 lock-step runs: 1.5 control periods) has a cycle take its estimate and track flag by their stamps
 (:class:`PerceptionInputs`), whatever order range_fusion's messages and the world's next state
 arrive in. A state offered again (lock-step start-up) is not stepped twice; its command is sent
-again only if it may have been lost (no subscriber when it went out, or 2 s without an answer).
+again only if it may have been lost (no subscriber at all when it went out, or 2 s without an answer).
 
 Never reads ``/target/ground_truth``. An estimate with NaN values or a non-``base_link`` frame
 is dropped and counted (the core then holds or scans; it also ignores stale estimates).
@@ -130,10 +130,15 @@ class PerceptionInputs:
         if self.min_age_s <= 0.0:
             return self.latest_estimate, self.latest_tracking
         cutoff = t - self.min_age_s + 1e-9
-        old = [e for e in self.estimates if e.stamp <= cutoff]
-        estimate = max(old, key=lambda e: e.stamp) if old else None
-        seen = [st for st in self.statuses if st[0] <= cutoff]
-        tracking = max(seen, key=lambda st: st[0])[1] if seen else False
+        estimate, tracking = None, False
+        best = -math.inf
+        for e in self.estimates:     # the newest stamp; of equal stamps the last one published
+            if best <= e.stamp <= cutoff:     # (range_fusion's laser update, then the image's)
+                estimate, best = e, e.stamp
+        best = -math.inf
+        for stamp, flag in self.statuses:
+            if best <= stamp <= cutoff:
+                tracking, best = flag, stamp
         return estimate, tracking
 
 
@@ -240,8 +245,8 @@ class ControllerNode(Node):
             return
         if t == self.last_step_stamp:
             # the same state offered again (lock-step start-up): do not step the state machine
-            # twice; repeat the command only if no servo driver had matched when it went out, or
-            # if the loop has not closed for REPEAT_AFTER_S (it was lost somewhere). A repeat that
+            # twice; repeat the command only if nothing had matched when it went out (the recorder
+            # counts too), or if the loop has not closed for REPEAT_AFTER_S (it was lost). A repeat that
             # arrives is integrated as one more period (fixed_period), which put a run's servos a
             # period ahead, or not, from run to run
             if self.last_out is not None and (self.command_unmatched or
