@@ -67,6 +67,12 @@ class RangeFusionEstimate:
     def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False,
                  orientation_max_std_rad: float = 0.05):
         from world_sweep import _true_box  # test-only detector stand-in
+        # the estimate goes through range_fusion's message and the controller node's reading of it
+        # (rclpy's message classes only: no graph)
+        from procan_ros.nodes.controller import estimate_from_message
+        from procan_ros.nodes.node_runtime import stamp_from_seconds
+        from procan_ros.nodes.range_fusion import RangeFusionNode
+        self._pose_msg, self._read, self._stamp = RangeFusionNode._pose_msg, estimate_from_message, stamp_from_seconds
         self._box = _true_box
         self.detector = None
         if detector:
@@ -82,8 +88,6 @@ class RangeFusionEstimate:
         self.pixel_std = pixel_std
         self.rng = np.random.default_rng(seed)
         self.last: Optional[TargetEstimate] = None
-        # the cube's attitude goes with the estimate only this certain (as the controller node
-        # reads /target/estimate: estimate_from_message)
         self.orientation_max_std_rad = orientation_max_std_rad
 
     def __call__(self, world: ZeroGWorld, state, rng, noise_std) -> Optional[TargetEstimate]:
@@ -108,15 +112,14 @@ class RangeFusionEstimate:
             on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
             publish = publish or (ok and on_cube and self.tracker.tracking(t))
         if publish:  # as range_fusion's _publish_estimate: world → base_link
+            # range_fusion's own message, read by the controller node's own conversion (the
+            # cube's attitude only below orientation_max_std_rad)
             est = self.tracker.published(t)
-            base_rot = Rotation.from_quat(state.base_quaternion).as_matrix()
-            # as range_fusion publishes it (base_link, capped) and the node reads it
-            rot_cov = np.minimum(base_rot.T @ est.orientation_covariance @ base_rot, 1e6)
-            rot_std = float(np.sqrt(np.max(np.diag(rot_cov))))
-            orientation = Rotation.from_matrix(base_rot.T @ est.orientation).as_quat() \
-                if rot_std < self.orientation_max_std_rad else None
-            self.last = TargetEstimate(base_rot.T @ (est.position - state.base_position),
-                                       base_rot.T @ est.covariance @ base_rot, t, True, orientation)
+            b_r = Rotation.from_quat(state.base_quaternion).as_matrix()
+            msg = self._pose_msg(self._stamp(t), "base_link", b_r.T @ (est.position - state.base_position),
+                                 b_r.T @ est.covariance @ b_r, b_r.T @ est.orientation,
+                                 b_r.T @ est.orientation_covariance @ b_r)
+            self.last = self._read(msg, self.orientation_max_std_rad)
         return self.last
 
     def _detect(self, world: ZeroGWorld) -> Optional[tuple]:

@@ -42,9 +42,9 @@ from procan_ros.nodes.node_runtime import ParameterError, declare, positive, run
 from procan_ros.robot_config import JOINT_NAMES, ConfigError, load_robot_config
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-REPEAT_AFTER_S = 2.0   # wall s: a state offered again this long after its command went out gets it again
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+REPEAT_AFTER_S = 2.0   # wall s: a state offered again this long after its command went out gets it again
 
 
 def estimate_from_message(msg: PoseWithCovarianceStamped, orientation_max_std_rad: float) -> Optional[TargetEstimate]:
@@ -111,24 +111,21 @@ class PerceptionInputs:
         self.min_age_s = float(min_age_s)
         self.keep = keep
         self.estimates: list = []     # TargetEstimate, in arrival order
-        self.statuses: list = []      # (measurement stamp s, tracking)
-        self.latest_estimate: Optional[TargetEstimate] = None
-        self.latest_tracking = False
+        self.statuses: list = []      # (measurement stamp s, tracking), in arrival order
 
     def add_estimate(self, est: TargetEstimate) -> None:
-        self.latest_estimate = est
         self.estimates.append(est)
         del self.estimates[:-self.keep]
 
     def add_status(self, msg: DiagnosticStatus) -> None:
-        self.latest_tracking = msg.message == "TRACKING"
-        self.statuses.append((status_stamp(msg), self.latest_tracking))
+        self.statuses.append((status_stamp(msg), msg.message == "TRACKING"))
         del self.statuses[:-self.keep]
 
     def at(self, t: float) -> Tuple[Optional[TargetEstimate], bool]:
         """(estimate, tracking) for the cycle at ``t`` (s)."""
         if self.min_age_s <= 0.0:
-            return self.latest_estimate, self.latest_tracking
+            return (self.estimates[-1] if self.estimates else None,
+                    self.statuses[-1][1] if self.statuses else False)
         cutoff = t - self.min_age_s + 1e-9
         estimate, tracking = None, False
         best = -math.inf
