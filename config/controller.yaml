@@ -27,7 +27,11 @@ common:
     # outwards, outward rate capped linearly inside the slow zone.
     limit_stop_margin_rad: 0.06
     limit_slow_zone_rad: 0.3
-    speed_fraction: 0.95            # of ω (ω40 with the payload); the servo driver's own limit is ω
+    # of ω (ω40 with the payload); the servo driver's own limit is ω. The servos follow 15 mrad
+    # PWM counts sent once a control period, so a 100 ms window holds 3 or 4 of them: at 0.95 the
+    # 100 ms means of j1/j2 reached 1.029 ω (j3/j4 0.997), at 0.90 1.006 ω, at 0.88 0.93 ω (j3/j4
+    # 0.98; test_servo.py, test_the_top_speed_fraction_keeps_100ms_means_within_omega).
+    speed_fraction: 0.88
 
   ik:                               # the APPROACH plan: damped Gauss-Newton, fixed base
     iterations: 80
@@ -140,9 +144,10 @@ common:
     # sight needs J1 turned ~3.1 rad; 32° at 40° aside keeps J1 near π: whole graph 9.3 s and
     # 0.38 rad against 13.1 s and 0.69 (test_a_lean_aside_of_the_line_of_sight_...).
     lean_azimuths_rad: [0.0, 0.7, -0.7]
-    # A plan whose predicted servo leg gets its rates scaled below this (joint rates far above ω
-    # to follow the line) is rejected: exp5_1's 32°-aside plan (0.15) stalled 19-21 cm out.
-    min_leg_speed_scale: 0.3
+    # A plan whose predicted servo leg needs joint rates above ω / this (its RMRC scales the
+    # rates below this × ω / the rates the line needs) is rejected: exp5_1's 32°-aside plan
+    # (0.16: 6 ω) stalled 19-21 cm out. 0.316 = the scale 0.3 at the former 0.95 ω cap.
+    min_leg_speed_scale: 0.316
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     # then these, in order, each only when no plan is feasible at the one before: the shorter
@@ -155,7 +160,7 @@ common:
     # 2.5 s and exp5_1's 1.3 s arrive as predicted). The rejection falls through to the fallback.
     standoff_max_transit_s: 4.0
     gain: 2.5                       # 1/s, joint-space P gain towards the plan's waypoints
-    speed_fraction: 0.95
+    speed_fraction: 0.88            # of ω, as rmrc.speed_fraction (the PWM counts' 100 ms ripple)
     cruise_fraction: 0.15           # of ω: the joint-space move does not crawl below this before its waypoint
     replan_shift_m: 0.02            # the target estimate moved this far (world): plan again ...
     plan_max_std_m: 0.006           # ... if it is this certain (σ, largest axis; also needed for the first plan)
@@ -181,8 +186,11 @@ common:
 
   servo:                            # reactive phase: PID on the fused error, GJM rates
     # Axes of the PID: depth along the approach direction, lateral and vertical across it.
-    lateral: {kp: 1.5, ki: 0.2, kd: 0.05}
-    vertical: {kp: 1.5, ki: 0.2, kd: 0.05}
+    # Across: kp 3 (1.5 before). exp3's leant cage leaves the cube 5-7 mm a side; at 1.5 the
+    # whole graph's cube sat 3-12 mm off the tool axis in the servo leg and the panels touched it
+    # (5 contacts at 0.95 ω, 14 and ABORT at 0.88 ω); at 3: 1-4 mm off, no contact.
+    lateral: {kp: 3.0, ki: 0.2, kd: 0.05}
+    vertical: {kp: 3.0, ki: 0.2, kd: 0.05}
     depth: {kp: 1.2, ki: 0.1, kd: 0.05}
     integral_limit_m: 0.02          # anti wind-up: |∫e dt| per axis (m·s)
     derivative_filter_s: 0.1

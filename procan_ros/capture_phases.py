@@ -680,10 +680,10 @@ class CaptureController:
         at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating). The
         base's largest rotation angle (rad, from the world axes) on it, or None when the TCP does
         not come within ``capture.position_tolerance_m`` before the RMRC stops (singular, a joint
-        limit) or twice the nominal time has passed, or when the RMRC scales the rates below
-        ``approach.min_leg_speed_scale`` on the way (the leg needs joint rates far above ω: in the
-        whole graph such a leg from exp5_1's find pose, scaled to 0.15, stalled 19-21 cm out in
-        two runs of three); :attr:`leg_failure` then says why."""
+        limit) or twice the nominal time has passed, or when the line needs joint rates above
+        ω / ``approach.min_leg_speed_scale`` on the way (in the whole graph such a leg from
+        exp5_1's find pose, scaled to 0.15 of the 0.95 ω cap, stalled 19-21 cm out in two runs
+        of three); :attr:`leg_failure` then says why."""
         ap, sv = self.cfg.approach, self.cfg.servo
         dt = ap.predict_step_s
         q = np.asarray(q_pre, dtype=float).copy()
@@ -704,7 +704,8 @@ class CaptureController:
                                      speed_limit=limit, joint_limit=self.robot.joint_limit, mode="full")
             if res.scale == 0.0:
                 return None
-            if res.scale < ap.min_leg_speed_scale:
+            # ω over the rates the line needs (the scale is of the command's cap, a fraction of ω)
+            if res.scale / self.cfg.rmrc.speed_fraction < ap.min_leg_speed_scale:
                 self.leg_failure = "the servo's last leg needs joint rates far above ω"
                 return None
             q = rmrc.free_floating_step(self.model, self.data, q, res.rates, dt)

@@ -105,7 +105,7 @@ class ApproachSettings:
     standoff_m: float
     fallback_standoffs_m: Tuple[float, ...]  # in order, each only when nothing is feasible at the one before
     standoff_max_transit_s: float         # standoff_m only for a transit predicted within this (with fallbacks)
-    min_leg_speed_scale: float            # a predicted servo leg whose RMRC scales the rates below this is rejected
+    min_leg_speed_scale: float            # a predicted servo leg that needs joint rates above ω / this is rejected
     gain: float
     speed_fraction: float
     arrive_position_m: float

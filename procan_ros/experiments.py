@@ -10,7 +10,9 @@ time to capture (s, sim), max joint torque and its joint (N·m), max base displa
 axis, max base attitude (rad) and its Euler axis (α, β, γ about the inertial X, Y, Z) over the
 whole run and until the capture (the study's runs ended there: its retraction was not
 evaluated), energy (mAh and J), outcome; plus the free-floating reach bound's margin (m, > 0
-inside).
+inside), the fastest 100 ms joint mean against that joint's ω, the robot's contacts with the
+CubeSat before it is held (the world's collision events: a touch nudges the cube), and how far
+the arm went into itself or the base.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 from procan_ros.graph_runner import GraphRunner, RunError, RunOptions
+from procan_ros.robot_config import JOINT_NAMES, load_robot_config
 from procan_ros.scenario import load_scenario
 
 STUDY_SCENARIOS = ("exp1", "exp2", "exp2_1", "exp3", "exp4", "exp5", "exp5_1")
@@ -39,6 +42,9 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
     axis, attitude = _max_item(summary.get("base_attitude_max_rad"))
     axis_capture, attitude_capture = _max_item(summary.get("base_attitude_max_until_capture_rad"))
     disp_axis, _ = _max_item(summary.get("base_displacement_max_axis_m"))
+    omega = dict(zip(JOINT_NAMES, load_robot_config().velocity_limit))
+    speed_joint, speed_ratio = _max_item({j: v / omega[j] for j, v in
+                                          (summary.get("joint_speed_max_100ms_rad_s") or {}).items()})
     captured = bool(summary.get("captured"))
     final = summary.get("final_phase")
     outcome = "captured" if captured else f"not captured ({final or 'no phase'})"
@@ -58,6 +64,8 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
         "reach_margin_m": summary.get("reach_margin_m"),
         "final_tcp_error_m": summary.get("final_tcp_error_m"),
         "self_overlap_m": summary.get("self_overlap_m"),
+        "speed_max_ratio": speed_ratio, "speed_joint": speed_joint,
+        "contacts": summary.get("collisions"),
         "outcome": outcome,
         "study": study,
     }
@@ -70,8 +78,9 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
 def markdown_table(rows: Sequence[Dict]) -> str:
     """Ours beside the study's, one scenario per row pair."""
     head = ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
-            "| max attitude (rad, axis) | until capture | energy | reach margin (m) | arm into itself or the base (cm) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "| max attitude (rad, axis) | until capture | energy | reach margin (m) | fastest 100 ms joint mean (× ω) "
+            "| contacts with the CubeSat | arm into itself or the base (cm) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         s = r["study"] or {}
@@ -84,14 +93,15 @@ def markdown_table(rows: Sequence[Dict]) -> str:
             f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
             f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc} "
             f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
-            f"| {_f(r['reach_margin_m'], '+.3f')} | {_f(r.get('self_overlap_m'), '.1f', 100)} |")
+            f"| {_f(r['reach_margin_m'], '+.3f')} | {_f(r.get('speed_max_ratio'), '.3f')} {r.get('speed_joint') or ''} "
+            f"| {_f(r.get('contacts'), '.0f')} | {_f(r.get('self_overlap_m'), '.1f', 100)} |")
         sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
         lines.append(
             f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
             f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''} "
             f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()} "
             f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} | (run ends there) "
-            f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | | |")
+            f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | | | | |")
     return head + "\n".join(lines) + "\n"
 
 

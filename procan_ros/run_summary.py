@@ -96,10 +96,10 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
             summary["self_overlap_pair"] = list(pair) if pair else None
             summary["self_overlap_time_s"] = round(float(t[at]), 3) if pair else None
         held_from = captured_times[0] if captured_times else None
-        mean_rate = _windowed_rate(t, pos, 0.1)
+        mean_rate = windowed_rate(t, pos, 0.1)
         if mean_rate is not None:
             summary["joint_speed_max_100ms_rad_s"] = dict(zip(JOINT_NAMES, mean_rate[0].max(axis=0).tolist()))
-        held_rate = _windowed_rate(t, pos, 0.3)
+        held_rate = windowed_rate(t, pos, 0.3)
         if held_rate is not None and held_from is not None and np.any(held_rate[1] >= held_from):
             rate, t_mid = held_rate
             summary["joint_speed_max_300ms_payload_rad_s"] = dict(
@@ -128,7 +128,7 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
     return summary
 
 
-def _windowed_rate(t: np.ndarray, pos: np.ndarray, window: float):
+def windowed_rate(t: np.ndarray, pos: np.ndarray, window: float):
     """|Δθ| / Δt over ``window`` s (rad/s), per joint, and the windows' mid times."""
     if len(t) < 2 or t[-1] - t[0] < window:
         return None

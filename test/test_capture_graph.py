@@ -43,9 +43,9 @@ def test_limits_hold_in_the_capture_run(capture_run):
     assert np.all(torque <= robot.effort_limit * 1.001)
     mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
     held = np.array([s["joint_speed_max_300ms_payload_rad_s"][j] for j in JOINT_NAMES])
-    # 100 ms means (the servos chase 15 mrad PWM steps); 5 % for that quantisation
-    assert np.all(mean <= robot.velocity_limit * 1.05), mean / robot.velocity_limit
-    assert np.all(held <= robot.velocity_limit_payload * 1.05), held / robot.velocity_limit_payload
+    # 100 ms means (the servos chase 15 mrad PWM steps; 300 ms with the payload) within ω and ω40
+    assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
+    assert np.all(held <= robot.velocity_limit_payload), held / robot.velocity_limit_payload
 
 
 def test_the_runs_controller_decisions_replay_from_its_bag(capture_run):

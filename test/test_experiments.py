@@ -9,14 +9,19 @@ def test_table_puts_our_figures_beside_the_study():
                "base_attitude_max_rad": {"alpha": 0.05, "beta": 0.36, "gamma": 0.07},
                "base_attitude_max_until_capture_rad": {"alpha": 0.01, "beta": 0.22, "gamma": 0.02},
                "base_displacement_max_m": 0.0032, "base_displacement_max_axis_m": {"x": 0.001, "y": 0.0, "z": 0.003},
-               "energy_mah": 2.5, "energy_j": 66.0, "reach_margin_m": 0.179, "self_overlap_m": 0.0123}
+               "energy_mah": 2.5, "energy_j": 66.0, "reach_margin_m": 0.179, "self_overlap_m": 0.0123,
+               "joint_speed_max_100ms_rad_s": {"j1": 0.2, "j2": 0.5, "j3": 0.7, "j4": 0.1, "j5": 1.0, "j6": 0.0},
+               "collisions": 2}
     study = load_scenario("exp2_1").study
     row = row_from_summary("exp2_1", summary, study)
     assert row["torque_joint"] == "j2" and row["torque_max_nm"] == -3.2
     assert row["attitude_axis"] == "beta" and row["base_displacement_axis"] == "z"
     table = markdown_table([row])
     ours, theirs = table.strip().splitlines()[2:4]
-    assert "| exp2_1 | ours | captured | 11.4 |" in ours and "0.360 β | 0.220 β |" in ours and "+0.179 | 1.2 |" in ours
+    assert "| exp2_1 | ours | captured | 11.4 |" in ours and "0.360 β | 0.220 β |" in ours
+    # j3's 0.7 rad/s is 0.910 of its ω (0.769), above j2's 0.5 / 0.581 = 0.861; 2 contacts
+    assert "+0.179 | 0.910 j3 | 2 | 1.2 |" in ours
+    assert theirs.count("|") == ours.count("|")
     assert "| study | captured, CubeSat at the TCP | 43.3 |" in theirs and "0.535 β" in theirs and "234 mAh" in theirs
 
 

@@ -140,3 +140,40 @@ def test_a_command_before_the_start_angles_is_applied_when_they_come():
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_the_top_speed_fraction_keeps_100ms_means_within_omega():
+    """The controller's fastest command (rmrc / approach ``speed_fraction`` of ω) through the
+    driver's 15 mrad PWM counts and the world's servo plant: every 100 ms mean of j1-j4 (the run
+    summary's ``joint_speed_max_100ms_rad_s``) stays within ω. At 0.95 j1/j2 reached 1.029 ω:
+    a 100 ms window holds 3 or 4 counts."""
+    from procan_ros.controller_config import load_controller_config
+    from procan_ros.run_summary import windowed_rate
+    from procan_ros.scenario import load_scenario
+    from procan_ros.world_sim import ZeroGWorld
+    cfg = load_controller_config()
+    fraction = max(cfg.rmrc.speed_fraction, cfg.approach.speed_fraction)
+    sc = load_scenario("exp2_1", ROBOT)
+    period = float(sc.world["physics"]["control_period_s"])
+    for j, sign in ((0, 1.0), (1, -1.0), (2, -1.0), (3, 1.0)):
+        world = ZeroGWorld(sc, ROBOT, SERVO)
+        try:
+            driver = ServoDriverCore(ROBOT, SERVO, command_period=period, fixed_period=True)
+            state = world.state()
+            driver.initialize(state.joint_position)
+            rates = np.zeros(6)
+            rates[j] = sign * fraction * ROBOT.velocity_limit[j]
+            t, pos = [], []
+            for _ in range(int(round(1.6 / period))):
+                world.set_pulses(driver.command(rates, state.time))
+                world.advance(period)
+                state = world.state()
+                t.append(state.time)
+                pos.append(state.joint_position.copy())
+        finally:
+            world.close()
+        t, pos = np.array(t), np.array(pos)
+        rate, mid = windowed_rate(t, pos, 0.1)
+        cruise = rate[mid > 0.4, j]
+        assert cruise.mean() == pytest.approx(fraction * ROBOT.velocity_limit[j], rel=0.02)   # it ran
+        assert cruise.max() <= ROBOT.velocity_limit[j], (j, cruise.max() / ROBOT.velocity_limit[j])
