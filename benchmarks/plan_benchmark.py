@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
 """Wall time of the APPROACH plan (:meth:`procan_ros.capture_phases.CaptureController.make_plan`)
-from the whole graph's find poses of exp2_1, exp3 and exp5_1.
+from the whole graph's find poses of exp2_1, exp3, exp5_1 and exp2 (the light base).
 
-The inputs are those of the lock-step graph runs of main c29ddc6 (2026-12-13) at the moment the controller
-planned (the joints, the base pose from /base/odom and the target fix in ``world``; the cube's
-faces along the world axes), rounded as printed. In lock-step runs the sim waits for the plan; in
-real time the arm holds meanwhile, so this is how long a real-time run stands still after the
-target is found. Prints per scenario the best and median of ``--repeat`` plans, and the plan.
+The inputs are those of the lock-step graph runs of main c29ddc6 (2026-12-13; exp2: 484b181,
+2026-12-14) at the moment the controller planned (the joints, the base pose from /base/odom and
+the target fix in ``world``; the cube's faces along the world axes), rounded as printed. In
+lock-step runs the sim waits for the plan; in real time the arm holds meanwhile, so this is how
+long a real-time run stands still after the target is found. Prints per scenario the best and median of ``--repeat`` plans, and the plan.
 No ROS, no PyBullet.
 
 Usage: .venv/bin/python benchmarks/plan_benchmark.py [--repeat 3] [scenario ...]
@@ -34,6 +34,8 @@ FIND_POSES = {
                [-0.0096, -0.00353, 0.01202, 0.99988], [0.2986, 0.0028, 0.3987]),
     "exp3": (2.18, [3.0864, 2.6, 2.6, 0.2967, -0.7797, 0.0031], [0.00074, -0.00062, -0.00019],
              [0.00893, 0.00666, 0.00436, 0.99993], [-0.102, -0.0006, 0.4039]),
+    "exp2": (2.8, [0.0, 2.6, 2.6, 0.2025, -0.902, -0.0584], [-0.00359, -0.00053, -0.00247],
+             [-0.0292, -0.00764, 0.03753, 0.99884], [0.3063, 0.0014, 0.4067]),
     "exp5_1": (7.78, [0.0, 2.9974, 1.4296, 2.4605, 2.1848, -0.0044], [0.00736, 0.00084, -0.0032],
                [-0.00637, 0.13104, 0.01256, 0.99128], [0.2567, -0.1492, 0.3077]),
 }

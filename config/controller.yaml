@@ -167,6 +167,13 @@ common:
     replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
+    # ... and on, up to predict_iterations_max, while the path's predicted end is still further
+    # than predict_tolerance_m from the pre-capture pose. Where the base turns as much as the arm
+    # (the light base) each re-solve turns it further and the iteration creeps: exp2's paths from
+    # the stowed fold ended 2.6-3.3 cm off after 3 re-solves, 0.4-0.6 cm after 12. The heavy
+    # base's plans end within 5 mm after the first 3 and are unchanged.
+    predict_iterations_max: 12
+    predict_tolerance_m: 0.005
     arrive_position_m: 0.02         # pre-capture reached (or the plan's joints reached): hand over to SERVO
     arrive_axis_rad: 0.1
     timeout_s: 25.0

@@ -640,11 +640,17 @@ class CaptureController:
 
     def _resolved_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
         """The end of path option ``name`` re-solved ``approach.predict_iterations`` times for the
-        base pose predicted at its end (fixed-point); None when a re-solve fails."""
+        base pose predicted at its end (fixed-point), then on, up to
+        ``approach.predict_iterations_max`` re-solves, while the path to the last solution is
+        predicted to end further than ``approach.predict_tolerance_m`` from the pre-capture pose
+        ``pre_w``; None when a re-solve fails."""
         ap = self.cfg.approach
         goal = pre
-        for _ in range(ap.predict_iterations):
+        for i in range(ap.predict_iterations_max):
             qf, _, _, _ = self.simulate_path(q0, self._path(name, joints, goal), limit)
+            if i >= ap.predict_iterations and np.linalg.norm(
+                    rmrc.tcp_pose(self.model, self.data, qf)[0] - pre_w) <= ap.predict_tolerance_m:
+                break
             sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
                                      iterations=30)
             if err > ap.max_plan_error_m or ang > 0.02:

@@ -123,6 +123,8 @@ class ApproachSettings:
     replan_abort_shift_m: float
     predict_step_s: float
     predict_iterations: int
+    predict_iterations_max: int           # more re-solves while a path's predicted end misses the pre-capture pose
+    predict_tolerance_m: float            # ... by more than this
     clearance_m: float
     via_tolerance_rad: float
     rotation_cost: float
@@ -367,10 +369,16 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
                       blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
+                      predict_iterations_max={"positive": True, "integer": True},
+                      predict_tolerance_m={"positive": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True},
                       standoff_max_transit_s={"positive": True},
                       min_leg_speed_scale={"nonneg": True, "upper": 1.0})
+
+    if approach.predict_iterations_max < approach.predict_iterations:
+        raise ConfigError(f"approach.predict_iterations_max must be >= approach.predict_iterations "
+                          f"({approach.predict_iterations}), got {approach.predict_iterations_max}")
 
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",

@@ -695,10 +695,10 @@ LIGHT = ROBOT.base_mass("light")
 EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front
 
 
-def _light_base_candidate(tilt):
+def _light_base_candidate(tilt, cfg=CFG):
     """exp2 (the light base, TARGET): the first pre-capture / capture candidate along the +z face
     normal leant ``tilt`` rad, from EXP2_FOUND."""
-    c = CaptureController(ROBOT, CFG, LIGHT, reach=ReachBound(0.0, 0.56, np.zeros(6), np.zeros(6), LIGHT))
+    c = CaptureController(ROBOT, cfg, LIGHT, reach=ReachBound(0.0, 0.56, np.zeros(6), np.zeros(6), LIGHT))
     q0 = dyn.configuration(joints=EXP2_FOUND)
     a_w, label = c._direction([0.0, 0.0, 1.0], TARGET, q0, tilt)
     fit = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
@@ -724,14 +724,21 @@ def _end_on_pose(c, q0, name, pre, pre_w, r_w, limit):
 
 def test_a_path_that_ends_off_its_pre_capture_pose_is_rejected():
     """The light base turns as much as the arm: each fixed-point re-solve of the path's end for
-    the predicted base pose succeeds, yet the path ends 6 cm off the pre-capture pose. The
-    planner rejects it (it used to plan it and clip, or stall)."""
-    c, q0, cand = _light_base_candidate(0.28)
-    _, r_w, _, pre, _, pre_w = cand
+    the predicted base pose succeeds, yet after approach.predict_iterations (3) the path ends
+    6 cm off the pre-capture pose. The planner rejects it (it used to plan it and clip, or
+    stall). Re-solving on (approach.predict_iterations_max) brings this one within 1 cm."""
     limit = ROBOT.velocity_limit
-    fixed = c._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
-    qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, fixed), limit)
-    assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w) > CFG.approach.arrive_position_m
+
+    def end_offset(c, cand):
+        _, r_w, _, pre, _, pre_w = cand
+        fixed = c._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
+        qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, fixed), limit)
+        return float(np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w))
+    c, q0, cand = _light_base_candidate(0.28)
+    assert end_offset(c, cand) < 0.012                              # 1.0 cm after 12 re-solves
+    three = replace(CFG.approach, predict_iterations_max=CFG.approach.predict_iterations)
+    c, q0, cand = _light_base_candidate(0.28, replace(CFG, approach=three))
+    assert end_offset(c, cand) > CFG.approach.arrive_position_m     # 6 cm after 3
     rejected = {}
     assert c._best_path([cand], q0, EXP2_FOUND, TARGET, limit,
                         lambda why: rejected.__setitem__(why, rejected.get(why, 0) + 1)) is None
@@ -852,3 +859,33 @@ def test_pid_axes_are_orthonormal_with_depth_along_the_approach():
         axes = approach_axes(a)
         np.testing.assert_allclose(axes @ axes.T, np.eye(3), atol=1e-12)
         np.testing.assert_allclose(axes[2], np.asarray(a) / np.linalg.norm(a))
+
+
+# exp2 (light base) as the whole graph found it (2026-12-14, main 484b181): t s, joints rad, base
+# position m and quaternion (x y z w) from /base/odom, the target fix m (world)
+EXP2_FIND = (2.8, [0.0, 2.6, 2.6, 0.2025, -0.902, -0.0584], [-0.00359, -0.00053, -0.00247],
+             [-0.0292, -0.00764, 0.03753, 0.99884], [0.3063, 0.0014, 0.4067])
+
+
+def test_the_light_base_path_end_is_re_solved_until_the_path_meets_the_pre_capture_pose():
+    """Where the base turns as much as the arm, each re-solve of the path's end for the predicted
+    base pose turns it further: after approach.predict_iterations (3) exp2's paths end 2.6-3.3 cm
+    off the pre-capture pose and none is feasible; re-solving on while the end is further than
+    approach.predict_tolerance_m finds the plan the whole graph captured with (7.7 s)."""
+    light = ROBOT.base_mass("light")
+    t, joints, base_p, base_q, target = EXP2_FIND
+    inp = ControlInput(t, np.array(joints), np.zeros(6), np.array(base_p),
+                       np.array(base_q) / np.linalg.norm(base_q))
+    reach = ReachBound(0.0, 0.560, np.zeros(6), np.zeros(6), light)
+    c = CaptureController(ROBOT, CFG, light, reach=reach)
+    plan = c.make_plan(np.array(target), inp)
+    assert plan is not None, c.plan_rejections
+    pre_w = np.array(target) - plan.standoff * plan.direction
+    qf, rot, clear, _ = c.simulate_path(c._q(inp), plan.via + [plan.pre_joints], ROBOT.velocity_limit,
+                                        np.array(target))
+    assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w) <= CFG.approach.predict_tolerance_m
+    assert clear >= CFG.approach.clearance_m and rot > 0.3            # the light base turns (0.59 rad)
+    ap = replace(CFG.approach, predict_iterations_max=CFG.approach.predict_iterations)
+    old = CaptureController(ROBOT, replace(CFG, approach=ap), light, reach=reach)
+    assert old.make_plan(np.array(target), inp) is None
+    assert old.plan_rejections.get("pre-capture pose out of reach once the base has recoiled", 0) > 0
