@@ -144,9 +144,10 @@ common:
     # sight needs J1 turned ~3.1 rad; 32° at 40° aside keeps J1 near π: whole graph 9.3 s and
     # 0.38 rad against 13.1 s and 0.69 (test_a_lean_aside_of_the_line_of_sight_...).
     lean_azimuths_rad: [0.0, 0.7, -0.7]
-    # A plan whose predicted servo leg needs joint rates above ω / this (its RMRC scales the
-    # rates below this × ω / the rates the line needs) is rejected: exp5_1's 32°-aside plan
-    # (0.16: 6 ω) stalled 19-21 cm out. 0.316 = the scale 0.3 at the former 0.95 ω cap.
+    # A plan whose predicted servo leg needs joint rates above ω / this is rejected (the RMRC's
+    # scale of its rates over rmrc.speed_fraction below this; a singularity slow-down or a
+    # joint's slow zone counts too): exp5_1's 32°-aside plan (0.16: 6 ω) stalled 19-21 cm out.
+    # 0.316 = the scale 0.3 at the former 0.95 ω cap (the same legs where the speed binds).
     min_leg_speed_scale: 0.316
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)

@@ -643,20 +643,26 @@ class CaptureController:
         base pose predicted at its end (fixed-point), then on, up to
         ``approach.predict_iterations_max`` re-solves, while the path to the last solution is
         predicted to end further than ``approach.predict_tolerance_m`` from the pre-capture pose
-        ``pre_w``; None when a re-solve fails."""
+        ``pre_w``. Of the solutions from the ``predict_iterations``-th on, the one whose path
+        ends nearest ``pre_w`` (the iteration need not converge); None when one of the first
+        ``predict_iterations`` re-solves fails."""
         ap = self.cfg.approach
         goal = pre
-        for i in range(ap.predict_iterations_max):
+        best, best_off = None, float("inf")
+        for i in range(ap.predict_iterations_max + 1):
             qf, _, _, _ = self.simulate_path(q0, self._path(name, joints, goal), limit)
-            if i >= ap.predict_iterations and np.linalg.norm(
-                    rmrc.tcp_pose(self.model, self.data, qf)[0] - pre_w) <= ap.predict_tolerance_m:
-                break
+            if i >= ap.predict_iterations:
+                off = float(np.linalg.norm(rmrc.tcp_pose(self.model, self.data, qf)[0] - pre_w))
+                if off < best_off:
+                    best, best_off = goal, off
+                if off <= ap.predict_tolerance_m or i == ap.predict_iterations_max:
+                    break
             sol, err, ang = self._ik(goal, pre_w, None, rotation=r_w, base=(qf[:3], qf[3:7]),
                                      iterations=30)
             if err > ap.max_plan_error_m or ang > 0.02:
-                return None
+                break
             goal = sol
-        return goal
+        return best
 
     def _capture_leg_rotation(self, q_pre, cap, target_world, r_w, a_w, limit) -> Optional[float]:
         """The base's largest rotation angle (rad, from the world axes) on the last leg from the
@@ -687,9 +693,10 @@ class CaptureController:
         base's largest rotation angle (rad, from the world axes) on it, or None when the TCP does
         not come within ``capture.position_tolerance_m`` before the RMRC stops (singular, a joint
         limit) or twice the nominal time has passed, or when the line needs joint rates above
-        ω / ``approach.min_leg_speed_scale`` on the way (in the whole graph such a leg from
-        exp5_1's find pose, scaled to 0.15 of the 0.95 ω cap, stalled 19-21 cm out in two runs
-        of three); :attr:`leg_failure` then says why."""
+        ω / ``approach.min_leg_speed_scale`` on the way (the RMRC's scale over its speed
+        fraction; a singularity slow-down or a joint's slow zone counts too; in the whole graph
+        such a leg from exp5_1's find pose, scaled to 0.15 of the 0.95 ω cap, stalled 19-21 cm
+        out in two runs of three); :attr:`leg_failure` then says why."""
         ap, sv = self.cfg.approach, self.cfg.servo
         dt = ap.predict_step_s
         q = np.asarray(q_pre, dtype=float).copy()

@@ -722,7 +722,7 @@ def _end_on_pose(c, q0, name, pre, pre_w, r_w, limit):
     return sol.x
 
 
-def test_a_path_that_ends_off_its_pre_capture_pose_is_rejected():
+def test_a_path_end_off_its_pre_capture_pose_is_re_solved_on_and_else_rejected():
     """The light base turns as much as the arm: each fixed-point re-solve of the path's end for
     the predicted base pose succeeds, yet after approach.predict_iterations (3) the path ends
     6 cm off the pre-capture pose. The planner rejects it (it used to plan it and clip, or

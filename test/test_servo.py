@@ -143,10 +143,11 @@ def test_a_command_before_the_start_angles_is_applied_when_they_come():
 
 
 def test_the_top_speed_fraction_keeps_100ms_means_within_omega():
-    """The controller's fastest command (rmrc / approach ``speed_fraction`` of ω) through the
-    driver's 15 mrad PWM counts and the world's servo plant: every 100 ms mean of j1-j4 (the run
-    summary's ``joint_speed_max_100ms_rad_s``) stays within ω. At 0.95 j1/j2 reached 1.029 ω:
-    a 100 ms window holds 3 or 4 counts."""
+    """Commands up to the controller's fastest (rmrc / approach ``speed_fraction`` of ω) through
+    the driver's 15 mrad PWM counts and the world's servo plant: every 100 ms mean of j1-j4 (the
+    run summary's ``joint_speed_max_100ms_rad_s``) stays within ω, at the cap and at the speeds
+    below it (the counts per period, 0.67 at the cap, fall into other patterns there). At 0.95 ω
+    j1/j2 reached 1.029 ω: a 100 ms window holds 3 or 4 counts."""
     from procan_ros.controller_config import load_controller_config
     from procan_ros.run_summary import windowed_rate
     from procan_ros.scenario import load_scenario
@@ -155,16 +156,18 @@ def test_the_top_speed_fraction_keeps_100ms_means_within_omega():
     fraction = max(cfg.rmrc.speed_fraction, cfg.approach.speed_fraction)
     sc = load_scenario("exp2_1", ROBOT)
     period = float(sc.world["physics"]["control_period_s"])
-    for j, sign in ((0, 1.0), (1, -1.0), (2, -1.0), (3, 1.0)):
+    runs = [(j, sign, f) for j, sign in ((0, 1.0), (1, -1.0), (2, -1.0), (3, 1.0))
+            for f in list(np.arange(0.5, fraction, 0.04)) + [fraction]]
+    for j, sign, f in runs:
         world = ZeroGWorld(sc, ROBOT, SERVO)
         try:
             driver = ServoDriverCore(ROBOT, SERVO, command_period=period, fixed_period=True)
             state = world.state()
             driver.initialize(state.joint_position)
             rates = np.zeros(6)
-            rates[j] = sign * fraction * ROBOT.velocity_limit[j]
+            rates[j] = sign * f * ROBOT.velocity_limit[j]
             t, pos = [], []
-            for _ in range(int(round(1.6 / period))):
+            for _ in range(int(round(1.2 / period))):
                 world.set_pulses(driver.command(rates, state.time))
                 world.advance(period)
                 state = world.state()
@@ -175,5 +178,5 @@ def test_the_top_speed_fraction_keeps_100ms_means_within_omega():
         t, pos = np.array(t), np.array(pos)
         rate, mid = windowed_rate(t, pos, 0.1)
         cruise = rate[mid > 0.4, j]
-        assert cruise.mean() == pytest.approx(fraction * ROBOT.velocity_limit[j], rel=0.02)   # it ran
-        assert cruise.max() <= ROBOT.velocity_limit[j], (j, cruise.max() / ROBOT.velocity_limit[j])
+        assert cruise.mean() == pytest.approx(f * ROBOT.velocity_limit[j], rel=0.02)   # it ran
+        assert cruise.max() <= ROBOT.velocity_limit[j], (j, f, cruise.max() / ROBOT.velocity_limit[j])
