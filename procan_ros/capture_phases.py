@@ -899,12 +899,18 @@ class CaptureController:
             return np.zeros(N_JOINTS), {}
         if self.reposition_goal is not None:
             self.reason = f"no feasible approach from here: the arm back to {sc.reposition_pose}"
-            return rmrc.joint_space_rates(joints, self.reposition_goal, self._speed_limit(inp.captured),
-                                          ap.speed_fraction, ap.gain, self.robot.joint_limit,
-                                          self.cfg.rmrc.limit_stop_margin_rad,
-                                          min_speed_fraction=ap.cruise_fraction), {"repositioning": True}
+            return self._transit_rates(joints, self.reposition_goal, self._speed_limit(inp.captured)), \
+                {"repositioning": True}
         self.reason = f"at {sc.reposition_pose}: looking at the target"
         return self._look_at_rates(q, self.target_world, inp.captured), {"repositioning": True}
+
+    def _transit_rates(self, joints, goal, limit) -> np.ndarray:
+        """Joint-space rates (rad/s) along the line to ``goal`` at the approach's gain and speed
+        (``approach.speed_fraction`` of ``limit``, not below ``approach.cruise_fraction``)."""
+        ap = self.cfg.approach
+        return rmrc.joint_space_rates(joints, goal, limit, ap.speed_fraction, ap.gain,
+                                      self.robot.joint_limit, self.cfg.rmrc.limit_stop_margin_rad,
+                                      min_speed_fraction=ap.cruise_fraction)
 
     def _look_at_rates(self, q, target_world, captured: bool) -> np.ndarray:
         """Wrist rates (rad/s; j1-j3 held) turning the laser's beam (its +x) onto ``target_world``
@@ -1010,9 +1016,7 @@ class CaptureController:
             self.rel_speed = None
             return self._servo(inp, q, qd, rot, problem)
         goal = self.plan.via[0] if self.plan.via else self.plan.pre_joints
-        rates = rmrc.joint_space_rates(joints, goal, limit, ap.speed_fraction, ap.gain,
-                                       self.robot.joint_limit, self.cfg.rmrc.limit_stop_margin_rad,
-                                       min_speed_fraction=ap.cruise_fraction)
+        rates = self._transit_rates(joints, goal, limit)
         info["via_left"] = len(self.plan.via)
         return rates, info
 
