@@ -48,6 +48,12 @@ common:
     max_position_std_m: 0.05        # an estimate with a larger σ (sqrt of the largest eigenvalue) is ignored
     position_filter_s: 0.1          # first-order smoothing of the fix (world); range fusion already filters
     velocity_filter_s: 0.3          # first-order filter of the target's velocity (world)
+    # ... learnt only from consecutive fixes whose σ are both below this: a converging track is
+    # not a moving target. exp5_1's first fixes (σ 12-14 mm) sat 1.6-2.3 cm short of the cube,
+    # the next (σ 4.6 mm) on it; differenced, they made a 7 cm/s "drift", the fix was extrapolated
+    # 2-3 cm while the camera looked away in the transit, and the approach was re-planned three
+    # times (then touched the cube and aborted).
+    velocity_max_std_m: 0.005
     # A stray estimate from an odd view (a box cut by the border mid-transit) can jump centimetres
     # with a σ of millimetres: further than jump_gate_sigma combined σ (and jump_min_m) from the
     # fix, it is held back until such estimates persist for jump_confirm_s.
@@ -149,6 +155,12 @@ common:
     # joint's slow zone counts too): exp5_1's 32°-aside plan (0.16: 6 ω) stalled 19-21 cm out.
     # 0.316 = the scale 0.3 at the former 0.95 ω cap (the same legs where the speed binds).
     min_leg_speed_scale: 0.316
+    # ... unless the same leg keeps within that at one of these fractions of the servo's advance
+    # speed (servo.advance_speed_m_s), tried in order; the plan's SERVO then advances at it. The
+    # leg's time is not in the plan score (it never was). exp5_1's 32°-aside leg (J1 turns 1.4 rad
+    # in 14 cm) needs ~6 ω at 0.06 m/s; at 0.03 m/s the whole graph captured with it at 16.5 s,
+    # 0.263 rad until the capture (the scan's rise), against 13.1 s / 0.382 with "tilted 16°".
+    slow_leg_fractions: [0.5]
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     # then these, in order, each only when no plan is feasible at the one before: the shorter

@@ -24,7 +24,9 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   robot's collision geometry within ``approach.clearance_m`` of the cube
   (:class:`procan_ros.cube_clearance.CubeClearance`), that end further than
   ``approach.arrive_position_m`` from the pre-capture pose, or whose capture pose is out of reach
-  once the base has recoiled on the last leg (the servo's straight line predicted there too),
+  once the base has recoiled on the last leg (the servo's straight line predicted there too, at
+  ``servo.advance_speed_m_s`` or, where only its joint rates are too high, at one of
+  ``approach.slow_leg_fractions`` of it, which the plan then carries for SERVO's depth ramp),
   are rejected; the shortest with the least predicted base rotation until the capture wins.
   Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the normals lean further
   (``approach.extra_tilts_rad``, each level planned, the best score wins) while the cube still
@@ -50,7 +52,9 @@ Estimates: a stale, NaN, untracked or too uncertain estimate is ignored; without
 arm holds (zero rates, through the acceleration limiter: never a jump) and after
 ``estimate.lost_after_s`` goes back to SCAN. Close to the target (inside the cage's clear depth)
 the last world fix is kept for ``servo.blind_advance_s`` (the camera cannot see a cube that fills
-its view).
+its view). The fix's velocity (a drifting target) is learnt only from consecutive fixes whose σ
+are both within ``estimate.velocity_max_std_m``: a track converging from an uncertain first view
+is not a moving target.
 
 Frames and units: the estimate is the target centre in ``base_link`` (m) with a 3×3 covariance
 (m²) and a stamp (s); base pose ``world`` → ``base_link`` (odometry: position m, quaternion
@@ -77,6 +81,9 @@ from procan_ros.controller_config import ControllerConfig
 from procan_ros.cube_clearance import CubeClearance
 from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
+
+# why a predicted servo leg failed on its joint rates (the one failure a slower leg can fix)
+LEG_TOO_FAST = "the servo's last leg needs joint rates far above ω"
 
 
 class Phase(str, Enum):
@@ -139,6 +146,7 @@ class Plan:
     duration: float = 0.0            # s, predicted duration of the joint-space path
     via: List[np.ndarray] = field(default_factory=list)  # joint waypoints before pre_joints
     standoff: float = float("nan")   # m, the pre-capture TCP this far before the target centre
+    advance_speed: Optional[float] = None  # m/s, SERVO's depth ramp (None: servo.advance_speed_m_s)
 
 
 @dataclass
@@ -304,9 +312,10 @@ class CaptureController:
             predicted = self.target_world + self.target_velocity * dt
             # first-order smoothing of the fix (noise at the TCP scale), and of its velocity
             p_world = predicted + min(1.0, dt / est.position_filter_s) * (p_world - predicted)
-            raw = (p_world - self.target_world) / dt
-            alpha = min(1.0, dt / est.velocity_filter_s)
-            self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
+            if math.sqrt(max(var, self.fix_var)) <= est.velocity_max_std_m:
+                raw = (p_world - self.target_world) / dt
+                alpha = min(1.0, dt / est.velocity_filter_s)
+                self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
         self.target_world = p_world
         self.fix_var = var
         self.fix_stamp = stamp
@@ -622,20 +631,23 @@ class CaptureController:
                         # fallback standoff's margin (exp3's 6.7 s at 14 cm touched the cube)
                         why = "transit too long for the first standoff"
                     else:
-                        leg_rot = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
-                        if leg_rot is None:
+                        leg = self._capture_leg_rotation(qf, cap, target_world, r_w, a_w, limit)
+                        if leg is None:
                             why = self.leg_failure
                         else:   # the base's largest rotation until the capture
-                            rot_max = max(rot_max, leg_rot)
+                            rot_max = max(rot_max, leg[0])
                 if why is not None:
                     reject(why)
                     continue
                 score = duration + ap.rotation_cost * rot_max
                 if best is None or score < best.score:
                     other = "" if first else f", {standoff * 100:.0f} cm standoff"
+                    if leg[1] < self.cfg.servo.advance_speed_m_s:
+                        other += f", servo leg at {leg[1] * 100:.0f} cm/s"
                     best = Plan(a_w, r_w, f"{label} ({name}{other})", goal, cap, rot_max, score,
                                 clearance=clear, duration=duration,
-                                via=[np.asarray(w) for w in path[:-1]], standoff=standoff)
+                                via=[np.asarray(w) for w in path[:-1]], standoff=standoff,
+                                advance_speed=leg[1])
         return best
 
     def _resolved_goal(self, q0, joints, name, pre, pre_w, r_w, limit) -> Optional[np.ndarray]:
@@ -664,12 +676,14 @@ class CaptureController:
             goal = sol
         return best
 
-    def _capture_leg_rotation(self, q_pre, cap, target_world, r_w, a_w, limit) -> Optional[float]:
-        """The base's largest rotation angle (rad, from the world axes) on the last leg from the
-        predicted pre-capture state ``q_pre`` (13,), or None when the capture pose is out of reach
-        or ill-conditioned once the base has recoiled further (the joint line to ``cap``, the
-        capture pose re-solved for where the base ends up) or the servo's straight line there
-        does not reach it (:meth:`_servo_line_rotation`); :attr:`leg_failure` then says why."""
+    def _capture_leg_rotation(self, q_pre, cap, target_world, r_w, a_w, limit) -> Optional[Tuple[float, float]]:
+        """(the base's largest rotation angle (rad, from the world axes) on the last leg from the
+        predicted pre-capture state ``q_pre`` (13,), the servo's advance speed (m/s) for it), or
+        None when the capture pose is out of reach or ill-conditioned once the base has recoiled
+        further (the joint line to ``cap``, the capture pose re-solved for where the base ends up)
+        or the servo's straight line there does not reach it (:meth:`_servo_line_rotation`) at
+        ``servo.advance_speed_m_s``, nor, where only the joint rates it needs are too high, at one
+        of ``approach.slow_leg_fractions`` of it; :attr:`leg_failure` then says why."""
         ap = self.cfg.approach
         self.leg_failure = "capture pose out of reach once the base has recoiled"
         goal = cap
@@ -684,11 +698,19 @@ class CaptureController:
         # the re-solve need not converge, and the servo moves the TCP along the approach line,
         # not the joints along a line: where the base turns as much as the arm (the light base)
         # that line can run into a singularity though the joint line's end is reachable
-        return self._servo_line_rotation(q_pre, target_world, r_w, limit)
+        nominal = self.cfg.servo.advance_speed_m_s
+        for speed in (nominal,) + tuple(f * nominal for f in ap.slow_leg_fractions):
+            rot = self._servo_line_rotation(q_pre, target_world, r_w, limit, speed)
+            if rot is not None:
+                return rot, speed
+            if self.leg_failure != LEG_TOO_FAST:
+                return None
+        return None
 
-    def _servo_line_rotation(self, q_pre, target_world, r_w, limit) -> Optional[float]:
+    def _servo_line_rotation(self, q_pre, target_world, r_w, limit, speed: Optional[float] = None) -> Optional[float]:
         """The servo's last leg predicted from the pre-capture state ``q_pre`` (13,): the TCP
-        along a straight line to ``target_world`` at ``servo.advance_speed_m_s``, the cage held
+        along a straight line to ``target_world`` at ``speed`` (m/s; servo.advance_speed_m_s
+        when None), the cage held
         at ``r_w``, rates from :func:`procan_ros.rmrc.resolve_rates` (GJM, free-floating). The
         base's largest rotation angle (rad, from the world axes) on it, or None when the TCP does
         not come within ``capture.position_tolerance_m`` before the RMRC stops (singular, a joint
@@ -702,7 +724,7 @@ class CaptureController:
         q = np.asarray(q_pre, dtype=float).copy()
         start = rmrc.tcp_pose(self.model, self.data, q)[0]
         length = float(np.linalg.norm(target_world - start))
-        nominal = length / sv.advance_speed_m_s
+        nominal = length / (sv.advance_speed_m_s if speed is None else speed)
         t = 0.0
         rot_max = 0.0
         while t < 2.0 * nominal + 1.0:
@@ -719,7 +741,7 @@ class CaptureController:
                 return None
             # ω over the rates the line needs (the scale is of the command's cap, a fraction of ω)
             if res.scale / self.cfg.rmrc.speed_fraction < ap.min_leg_speed_scale:
-                self.leg_failure = "the servo's last leg needs joint rates far above ω"
+                self.leg_failure = LEG_TOO_FAST
                 return None
             q = rmrc.free_floating_step(self.model, self.data, q, res.rates, dt)
             t += dt
@@ -1087,8 +1109,9 @@ class CaptureController:
         # which need not be on the cube's axis)
         clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
+        advance_speed = self.plan.advance_speed or sv.advance_speed_m_s
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
-            self.d_ref = max(0.0, self.d_ref - sv.advance_speed_m_s * dt)
+            self.d_ref = max(0.0, self.d_ref - advance_speed * dt)
         elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < clear_depth:
             self.d_ref = min(self.plan.standoff, self.d_ref + sv.retreat_speed_m_s * dt)
 

@@ -64,6 +64,7 @@ class EstimateSettings:
     max_position_std_m: float
     position_filter_s: float
     velocity_filter_s: float
+    velocity_max_std_m: float     # the velocity learns only from consecutive fixes both this certain (σ)
     jump_gate_sigma: float        # an estimate this many combined σ from the fix ...
     jump_min_m: float             # ... and at least this far ...
     jump_confirm_s: float         # ... is taken only once such estimates persist this long
@@ -106,6 +107,7 @@ class ApproachSettings:
     fallback_standoffs_m: Tuple[float, ...]  # in order, each only when nothing is feasible at the one before
     standoff_max_transit_s: float         # standoff_m only for a transit predicted within this (with fallbacks)
     min_leg_speed_scale: float            # a predicted servo leg that needs joint rates above ω / this is rejected
+    slow_leg_fractions: Tuple[float, ...]  # ... unless it keeps within that at one of these fractions of servo.advance_speed_m_s
     gain: float
     speed_fraction: float
     arrive_position_m: float
@@ -354,6 +356,10 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
         return tuple(_vec(f"approach.{key}", value, len(value), positive=positive)) if value else ()
     extra, fallback = number_list("extra_tilts_rad"), number_list("fallback_tilts_rad")
     standoffs = number_list("fallback_standoffs_m")
+    slow_legs = number_list("slow_leg_fractions")
+    if list(slow_legs) != sorted(slow_legs, reverse=True) or any(f >= 1.0 for f in slow_legs):
+        raise ConfigError("approach.slow_leg_fractions must fall from below 1, got "
+                          f"{list(slow_legs)}")
     azimuths = number_list("lean_azimuths_rad", positive=False, empty_ok=False)
     tilts = extra + fallback
     if any(t <= float(a.get("max_tilt_rad", 0.0)) for t in tilts) or list(tilts) != sorted(tilts):
@@ -362,7 +368,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     approach = _build(ApproachSettings, a, "approach.",
                       {"directions": parsed_dirs, "extra_tilts_rad": extra, "fallback_tilts_rad": fallback,
                        "lean_azimuths_rad": azimuths,
-                       "fallback_standoffs_m": standoffs,
+                       "fallback_standoffs_m": standoffs, "slow_leg_fractions": slow_legs,
                        "ik_seeds": tuple(_vec(f"approach.ik_seeds[{i}]", w, N_JOINTS)
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},

@@ -17,8 +17,8 @@ from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
-from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, Plan, TargetEstimate,
-                                       approach_axes, estimate_problem)
+from procan_ros.capture_phases import (LEG_TOO_FAST, CaptureController, ControlInput, Phase, Plan,
+                                       TargetEstimate, approach_axes, estimate_problem)
 from procan_ros.controller_config import load_controller_config
 from procan_ros.reach_bound import ReachBound
 from procan_ros.robot_config import load_robot_config
@@ -889,3 +889,84 @@ def test_the_light_base_path_end_is_re_solved_until_the_path_meets_the_pre_captu
     old = CaptureController(ROBOT, replace(CFG, approach=ap), light, reach=reach)
     assert old.make_plan(np.array(target), inp) is None
     assert old.plan_rejections.get("pre-capture pose out of reach once the base has recoiled", 0) > 0
+
+
+# exp5_1 as the whole graph found it (benchmarks/plan_benchmark.py, main c29ddc6): t s, joints rad,
+# base position m and quaternion (x y z w), the target fix m (world)
+EXP5_1_FIND = (7.78, [0.0, 2.9974, 1.4296, 2.4605, 2.1848, -0.0044], [0.00736, 0.00084, -0.0032],
+               [-0.00637, 0.13104, 0.01256, 0.99128], [0.2567, -0.1492, 0.3077])
+
+
+def test_a_servo_leg_too_fast_at_the_advance_speed_is_planned_slower():
+    """exp5_1's approach leant 32° at 40° aside keeps the base at the scan's rise (predicted
+    0.267 rad, under half the study's 0.551), but its servo leg turns J1 1.4 rad in 14 cm: at
+    servo.advance_speed_m_s it needs joint rates far above ω. At approach.slow_leg_fractions
+    (half) of that speed it keeps within ω: the plan carries the slower speed for SERVO. (With
+    the nominal leg only, the plan was "tilted 16°", 0.38 rad; whole graph 13.1 s / 0.382.)"""
+    t, joints, base_p, base_q, target = EXP5_1_FIND
+    target = np.array(target)
+    inp = ControlInput(t, np.array(joints), np.zeros(6), np.array(base_p),
+                       np.array(base_q) / np.linalg.norm(base_q))
+    c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    plan = c.make_plan(target, inp)
+    assert plan is not None, c.plan_rejections
+    nominal = CFG.servo.advance_speed_m_s
+    assert plan.advance_speed == pytest.approx(CFG.approach.slow_leg_fractions[0] * nominal)
+    assert plan.predicted_rotation < 0.551 / 2
+    limit = ROBOT.velocity_limit
+    qf, _, _, _ = c.simulate_path(c._q(inp), plan.via + [plan.pre_joints], limit)
+    assert c._servo_line_rotation(qf, target, plan.rotation, limit) is None
+    assert c.leg_failure == LEG_TOO_FAST
+    assert c._servo_line_rotation(qf, target, plan.rotation, limit, plan.advance_speed) is not None
+
+
+def _depth_steps(controller, advance_speed):
+    """The servo's depth-reference steps (m per control period) while it advances."""
+    plant, out = _into_servo(controller)
+    plant.c.plan.advance_speed = advance_speed
+    steps, last = [], out.info.get("d_ref_m")
+    for _ in range(int(3.0 / DT)):
+        out = plant.step()
+        if out.phase != "SERVO":
+            break
+        d_ref = out.info.get("d_ref_m")
+        if last is not None and d_ref is not None and d_ref < last:
+            steps.append(last - d_ref)
+        last = d_ref
+    assert steps, out.reason
+    return max(steps)
+
+
+def test_servo_advances_at_the_plans_leg_speed(controller):
+    nominal = CFG.servo.advance_speed_m_s
+    assert _depth_steps(controller, None) == pytest.approx(nominal * DT)
+    assert _depth_steps(controller, 0.5 * nominal) == pytest.approx(0.5 * nominal * DT)
+
+
+def _fixes(c, fixes):
+    """Feed (t s, x m, σ m) estimates of a target on the x axis (base at rest) into ``c``."""
+    for t, x, sigma in fixes:
+        est = TargetEstimate(np.array([x, 0.0, 0.4]), np.eye(3) * sigma ** 2, t)
+        inp = ControlInput(t, STOWED, np.zeros(6), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), est)
+        assert c._update_estimate(inp, np.eye(3)) is None
+    return c
+
+
+def test_a_converging_track_is_not_taken_for_a_moving_target():
+    """exp5_1's first fixes (σ 12-14 mm) sat 2 cm short of the cube and the next (σ 4.6 mm) on
+    it: differenced, that was a 7 cm/s drift, and the fix extrapolated while the camera looked
+    away re-planned the approach. The velocity learns only from fixes both within
+    estimate.velocity_max_std_m; a certain track of a moving target is still followed."""
+    converging = _fixes(CaptureController(ROBOT, CFG, HEAVY, reach=REACH),
+                        [(7.52, 0.249, 0.0138), (7.64, 0.243, 0.012), (7.76, 0.266, 0.0046),
+                         (7.88, 0.2673, 0.0042), (8.0, 0.2681, 0.0024)])
+    assert np.linalg.norm(converging.target_velocity) < 0.01
+    assert np.linalg.norm(converging._target_now(9.0) - converging.target_world) < 0.01
+    moving = _fixes(CaptureController(ROBOT, CFG, HEAVY, reach=REACH),
+                    [(1.0 + 0.1 * k, 0.25 + 0.002 * k, 0.002) for k in range(20)])   # 2 cm/s
+    assert moving.target_velocity[0] == pytest.approx(0.02, rel=0.1)
+    every = replace(CFG, estimate=replace(CFG.estimate, velocity_max_std_m=1.0))
+    old = _fixes(CaptureController(ROBOT, every, HEAVY, reach=REACH),
+                 [(7.52, 0.249, 0.0138), (7.64, 0.243, 0.012), (7.76, 0.266, 0.0046),
+                  (7.88, 0.2673, 0.0042), (8.0, 0.2681, 0.0024)])
+    assert np.linalg.norm(old._target_now(9.0) - old.target_world) > 0.02
