@@ -53,6 +53,7 @@ common:
     # the next (σ 4.6 mm) on it; differenced, they made a 7 cm/s "drift", the fix was extrapolated
     # 2-3 cm while the camera looked away in the transit, and the approach was re-planned three
     # times (then touched the cube and aborted).
+    # (A plan may be made from fixes up to approach.plan_max_std_m, 6 mm, whose velocity is not learnt.)
     velocity_max_std_m: 0.005
     # A stray estimate from an odd view (a box cut by the border mid-transit) can jump centimetres
     # with a σ of millimetres: further than jump_gate_sigma combined σ (and jump_min_m) from the
@@ -158,8 +159,10 @@ common:
     # ... unless the same leg keeps within that at one of these fractions of the servo's advance
     # speed (servo.advance_speed_m_s), tried in order; the plan's SERVO then advances at it. The
     # leg's time is not in the plan score (it never was). exp5_1's 32°-aside leg (J1 turns 1.4 rad
-    # in 14 cm) needs ~6 ω at 0.06 m/s; at 0.03 m/s the whole graph captured with it at 16.5 s,
+    # in 14 cm) needs ~6 ω at 0.06 m/s; at 0.03 m/s the whole graph captured with it at 17.0 s,
     # 0.263 rad until the capture (the scan's rise), against 13.1 s / 0.382 with "tilted 16°".
+    # (0.75 still fails. servo.blind_advance_s is not scaled: at the slower speed a track lost
+    # inside the clear depth covers half the distance blind before the arm holds.)
     slow_leg_fractions: [0.5]
     fit_margin_m: 0.006
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)

@@ -82,8 +82,12 @@ from procan_ros.cube_clearance import CubeClearance
 from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
 
-# why a predicted servo leg failed on its joint rates (the one failure a slower leg can fix)
+# Why a predicted servo leg failed: on its joint rates, the failure a slower leg is tried for (the
+# rates' scale holds the speed cap's factor, which a slower line relaxes, times a singularity
+# slow-down or a joint's slow zone, which it does not: exp5_1's accepted leg has both) ...
 LEG_TOO_FAST = "the servo's last leg needs joint rates far above ω"
+# ... or any other way (the RMRC stops at a singularity or a limit, or the line times out).
+LEG_OUT_OF_REACH = "capture pose out of reach once the base has recoiled"
 
 
 class Phase(str, Enum):
@@ -614,7 +618,7 @@ class CaptureController:
             first = abs(standoff - ap.standoff_m) < 1e-9
             for name, _ in self._path_options(joints, pre):
                 goal = self._resolved_goal(q0, joints, name, pre, pre_w, r_w, limit)
-                why = None
+                why, leg = None, None
                 if goal is None:
                     why = "pre-capture pose out of reach once the base has recoiled"
                 else:
@@ -685,7 +689,7 @@ class CaptureController:
         ``servo.advance_speed_m_s``, nor, where only the joint rates it needs are too high, at one
         of ``approach.slow_leg_fractions`` of it; :attr:`leg_failure` then says why."""
         ap = self.cfg.approach
-        self.leg_failure = "capture pose out of reach once the base has recoiled"
+        self.leg_failure = LEG_OUT_OF_REACH
         goal = cap
         for _ in range(ap.predict_iterations):
             qf, _, _, _ = self.simulate_path(q_pre, [goal], limit)
@@ -698,8 +702,8 @@ class CaptureController:
         # the re-solve need not converge, and the servo moves the TCP along the approach line,
         # not the joints along a line: where the base turns as much as the arm (the light base)
         # that line can run into a singularity though the joint line's end is reachable
-        nominal = self.cfg.servo.advance_speed_m_s
-        for speed in (nominal,) + tuple(f * nominal for f in ap.slow_leg_fractions):
+        advance = self.cfg.servo.advance_speed_m_s
+        for speed in (advance,) + tuple(f * advance for f in ap.slow_leg_fractions):
             rot = self._servo_line_rotation(q_pre, target_world, r_w, limit, speed)
             if rot is not None:
                 return rot, speed
@@ -717,9 +721,11 @@ class CaptureController:
         limit) or twice the nominal time has passed, or when the line needs joint rates above
         ω / ``approach.min_leg_speed_scale`` on the way (the RMRC's scale over its speed
         fraction; a singularity slow-down or a joint's slow zone counts too; in the whole graph
-        such a leg from exp5_1's find pose, scaled to 0.15 of the 0.95 ω cap, stalled 19-21 cm
-        out in two runs of three); :attr:`leg_failure` then says why."""
+        such a leg from exp5_1's find pose, scaled to 0.15 of the 0.95 ω cap at 6 cm/s, stalled
+        19-21 cm out in two runs of three; at 3 cm/s it passes, and was captured);
+        :attr:`leg_failure` then says why (:data:`LEG_TOO_FAST`, else :data:`LEG_OUT_OF_REACH`)."""
         ap, sv = self.cfg.approach, self.cfg.servo
+        self.leg_failure = LEG_OUT_OF_REACH
         dt = ap.predict_step_s
         q = np.asarray(q_pre, dtype=float).copy()
         start = rmrc.tcp_pose(self.model, self.data, q)[0]
@@ -1109,7 +1115,7 @@ class CaptureController:
         # which need not be on the cube's axis)
         clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
-        advance_speed = self.plan.advance_speed or sv.advance_speed_m_s
+        advance_speed = sv.advance_speed_m_s if self.plan.advance_speed is None else self.plan.advance_speed
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - advance_speed * dt)
         elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < clear_depth:

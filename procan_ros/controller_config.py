@@ -308,7 +308,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     if rmrc.condition_stop <= rmrc.condition_slowdown:
         raise ConfigError("rmrc.condition_stop must be above rmrc.condition_slowdown")
     ik = _build(IkSettings, _section(merged, "ik"), "ik.", iterations={"positive": True, "integer": True})
-    est = _build(EstimateSettings, _section(merged, "estimate"), "estimate.")
+    est = _build(EstimateSettings, _section(merged, "estimate"), "estimate.",
+                 velocity_max_std_m={"positive": True})
     if est.lost_after_s < est.stale_after_s:
         raise ConfigError("estimate.lost_after_s must be >= estimate.stale_after_s")
 
@@ -357,8 +358,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     extra, fallback = number_list("extra_tilts_rad"), number_list("fallback_tilts_rad")
     standoffs = number_list("fallback_standoffs_m")
     slow_legs = number_list("slow_leg_fractions")
-    if list(slow_legs) != sorted(slow_legs, reverse=True) or any(f >= 1.0 for f in slow_legs):
-        raise ConfigError("approach.slow_leg_fractions must fall from below 1, got "
+    if any(f >= 1.0 for f in slow_legs) or any(b >= a for a, b in zip(slow_legs, slow_legs[1:])):
+        raise ConfigError("approach.slow_leg_fractions must fall strictly from below 1, got "
                           f"{list(slow_legs)}")
     azimuths = number_list("lean_azimuths_rad", positive=False, empty_ok=False)
     tilts = extra + fallback

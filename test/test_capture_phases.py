@@ -915,6 +915,7 @@ def test_a_servo_leg_too_fast_at_the_advance_speed_is_planned_slower():
     assert plan.predicted_rotation < 0.551 / 2
     limit = ROBOT.velocity_limit
     qf, _, _, _ = c.simulate_path(c._q(inp), plan.via + [plan.pre_joints], limit)
+    c.leg_failure = ""
     assert c._servo_line_rotation(qf, target, plan.rotation, limit) is None
     assert c.leg_failure == LEG_TOO_FAST
     assert c._servo_line_rotation(qf, target, plan.rotation, limit, plan.advance_speed) is not None

@@ -270,6 +270,10 @@ def test_presets_load_with_the_study_gains():
     (("common", "approach", "extra_tilts_rad"), [0.1], "extra_tilts_rad"),
     (("common", "approach", "extra_tilts_rad"), "0.3", "extra_tilts_rad"),
     (("common", "approach", "fallback_tilts_rad"), [0.25], "fallback_tilts_rad"),
+    (("common", "approach", "slow_leg_fractions"), [1.0], "slow_leg_fractions"),
+    (("common", "approach", "slow_leg_fractions"), [0.5, 0.5], "slow_leg_fractions"),
+    (("common", "approach", "slow_leg_fractions"), [0.0], "slow_leg_fractions"),
+    (("common", "estimate", "velocity_max_std_m"), 0.0, "estimate.velocity_max_std_m"),
     (("common", "rmrc", "dampnig_max"), 0.1, "dampnig_max"),
     (("presets", "study", "servo", "latteral"), {}, "latteral"),
 ])
