@@ -75,7 +75,9 @@ def exp5_1_run(tmp_path_factory):
 def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
     """exp5_1 (the cube 0.25 m from the stowed camera, the study's 59.0 s capture) with the whole
     graph: found from the scan's look-out, captured without touching the cube in under half the
-    study's time (13.5-13.6 s on 2026-12-13; a quarter is 14.75 s), stowed with it."""
+    study's time (17.0 s on 2026-12-19: the servo's last leg at half speed; 13.1 s before), the
+    base turned less than half the study's maximum until then (0.263 rad, the scan's rise, against
+    0.551; 0.382 before the slower leg), stowed with it, within the joints' limits."""
     scenario, s = exp5_1_run
     assert s["error"] is None
     assert s["captured"] and s["final_phase"] == "DONE", (s["final_phase"], s.get("final_reason"))
@@ -83,4 +85,10 @@ def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
     assert s["collisions"] == 0
     approach = next(t for t, p in s["phases"] if p == "APPROACH")
     assert approach > 6.0                           # after the rise to the look-out
-    assert max(s["base_attitude_max_until_capture_rad"].values()) < scenario.study["attitude_max_rad"]
+    attitude = max(s["base_attitude_max_until_capture_rad"].values())
+    assert attitude <= 0.5 * scenario.study["attitude_max_rad"], s["base_attitude_max_until_capture_rad"]
+    robot = load_robot_config()
+    torque = np.array([s["joint_torque_max_nm"][j] for j in JOINT_NAMES])
+    assert np.all(torque <= robot.effort_limit * 1.001)
+    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
+    assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
