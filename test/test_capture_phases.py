@@ -953,21 +953,22 @@ def _fixes(c, fixes):
     return c
 
 
+# exp5_1's first fixes in the whole graph (t s, x m, σ m): short of the cube, then on it
+EXP5_1_FIRST_FIXES = [(7.52, 0.249, 0.0138), (7.64, 0.243, 0.012), (7.76, 0.266, 0.0046),
+                      (7.88, 0.2673, 0.0042), (8.0, 0.2681, 0.0024)]
+
+
 def test_a_converging_track_is_not_taken_for_a_moving_target():
     """exp5_1's first fixes (σ 12-14 mm) sat 2 cm short of the cube and the next (σ 4.6 mm) on
     it: differenced, that was a 7 cm/s drift, and the fix extrapolated while the camera looked
     away re-planned the approach. The velocity learns only from fixes both within
     estimate.velocity_max_std_m; a certain track of a moving target is still followed."""
-    converging = _fixes(CaptureController(ROBOT, CFG, HEAVY, reach=REACH),
-                        [(7.52, 0.249, 0.0138), (7.64, 0.243, 0.012), (7.76, 0.266, 0.0046),
-                         (7.88, 0.2673, 0.0042), (8.0, 0.2681, 0.0024)])
+    converging = _fixes(CaptureController(ROBOT, CFG, HEAVY, reach=REACH), EXP5_1_FIRST_FIXES)
     assert np.linalg.norm(converging.target_velocity) < 0.01
     assert np.linalg.norm(converging._target_now(9.0) - converging.target_world) < 0.01
     moving = _fixes(CaptureController(ROBOT, CFG, HEAVY, reach=REACH),
                     [(1.0 + 0.1 * k, 0.25 + 0.002 * k, 0.002) for k in range(20)])   # 2 cm/s
     assert moving.target_velocity[0] == pytest.approx(0.02, rel=0.1)
     every = replace(CFG, estimate=replace(CFG.estimate, velocity_max_std_m=1.0))
-    old = _fixes(CaptureController(ROBOT, every, HEAVY, reach=REACH),
-                 [(7.52, 0.249, 0.0138), (7.64, 0.243, 0.012), (7.76, 0.266, 0.0046),
-                  (7.88, 0.2673, 0.0042), (8.0, 0.2681, 0.0024)])
+    old = _fixes(CaptureController(ROBOT, every, HEAVY, reach=REACH), EXP5_1_FIRST_FIXES)
     assert np.linalg.norm(old._target_now(9.0) - old.target_world) > 0.02
