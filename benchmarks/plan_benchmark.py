@@ -7,13 +7,16 @@ The inputs are those of the lock-step graph runs of main c29ddc6 (2026-12-13; ex
 the target fix in ``world``; the cube's faces along the world axes), rounded as printed. In
 lock-step runs the sim waits for the plan; in real time the arm holds meanwhile, so this is how
 long a real-time run stands still after the target is found. Prints per scenario the best and median of ``--repeat`` plans, and the plan.
+``--workers N`` plans in N worker processes (``approach.plan_workers``; 0: in this process; the
+default is config/controller.yaml's); the pool is started before the timing.
 No ROS, no PyBullet.
 
-Usage: .venv/bin/python benchmarks/plan_benchmark.py [--repeat 3] [scenario ...]
+Usage: .venv/bin/python benchmarks/plan_benchmark.py [--repeat 3] [--workers N] [scenario ...]
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -24,6 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from procan_ros.capture_phases import CaptureController, ControlInput  # noqa: E402
+from procan_ros import plan_pool  # noqa: E402
 from procan_ros.controller_config import load_controller_config  # noqa: E402
 from procan_ros.robot_config import load_robot_config  # noqa: E402
 from procan_ros.scenario import load_scenario  # noqa: E402
@@ -45,8 +49,15 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("scenarios", nargs="*", default=list(FIND_POSES))
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args()
     robot, cfg = load_robot_config(), load_controller_config()
+    if args.workers is not None:
+        cfg = dataclasses.replace(cfg, approach=dataclasses.replace(cfg.approach, plan_workers=args.workers))
+    if cfg.approach.plan_workers > 1:
+        pool = plan_pool.shared_pool(cfg.approach.plan_workers)
+        pool.executor.submit(int).result()          # the workers are up
+    print(f"plan_workers {cfg.approach.plan_workers}")
     for name in args.scenarios:
         t, joints, base_p, base_q, target = FIND_POSES[name]
         quat = np.asarray(base_q) / np.linalg.norm(base_q)

@@ -206,6 +206,12 @@ common:
     clearance_m: 0.010              # the cage and wrist keep this far from the cube (faces along world axes) on the way
     via_tolerance_rad: 0.08         # a via pose counts as passed within this (max joint error)
     rotation_cost: 10.0             # plan score: predicted duration (s) + this × predicted max base rotation (rad)
+    # The plan's approach directions are planned in this many worker processes (procan_ros/
+    # plan_pool.py; no more than the machine's cores; 0 or 1: in the planner's own thread). The
+    # plan is the same to the bit. 2 on this 2-core machine (benchmarks/plan_benchmark.py, three
+    # alternations, best of 2, 2026-12-19): exp2_1 2.8-3.5 s against 4.2-5.8 in one process,
+    # exp3 3.9-4.0 against 4.7-8.3, exp2 3.8-4.4 against 6.3-8.3, exp5_1 4.7-7.1 against 9.8-11.5.
+    plan_workers: 2
 
   servo:                            # reactive phase: PID on the fused error, GJM rates
     # Axes of the PID: depth along the approach direction, lateral and vertical across it.

@@ -31,6 +31,9 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   Besides leaning up to ``approach.max_tilt_rad`` from a face normal, the normals lean further
   (``approach.extra_tilts_rad``, each level planned, the best score wins) while the cube still
   fits the cage; ``approach.fallback_tilts_rad`` only when none of those is feasible.
+  Each direction is planned on its own (:meth:`CaptureController.plan_direction`), in
+  ``approach.plan_workers`` processes (:mod:`procan_ros.plan_pool`), and the results are taken
+  in the directions' order: the same plan as one process finds.
   The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
   poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused
@@ -66,6 +69,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -76,7 +80,7 @@ import numpy as np
 import pinocchio as pin
 
 from procan_ros import dynamics as dyn
-from procan_ros import rmrc
+from procan_ros import plan_pool, rmrc
 from procan_ros.controller_config import ControllerConfig
 from procan_ros.cube_clearance import CubeClearance
 from procan_ros.reach_bound import ReachBound, reach_bound
@@ -88,6 +92,9 @@ from procan_ros.robot_config import N_JOINTS, RobotConfig
 LEG_TOO_FAST = "the servo's last leg needs joint rates far above ω"
 # ... or any other way (the RMRC stops at a singularity or a limit, or the line times out).
 LEG_OUT_OF_REACH = "capture pose out of reach once the base has recoiled"
+# A plan's IK solutions go on to the path prediction nearest the current joints by this weighted
+# distance: the heavy proximal joints move the base most.
+PLAN_JOINT_WEIGHTS = np.array([3.0, 3.0, 2.0, 1.0, 0.3, 0.3])
 
 
 class Phase(str, Enum):
@@ -217,6 +224,7 @@ class CaptureController:
                  reach: Optional[ReachBound] = None, background_planning: bool = False):
         self.robot = robot
         self.cfg = config
+        self.base_mass = float(base_mass)
         self.model = dyn.build_model(base_mass)
         self.data = self.model.createData()
         self.reach = reach or reach_bound(self.model, self.data, robot.joint_limit, config.reach,
@@ -229,6 +237,9 @@ class CaptureController:
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
         # seconds); inline (lock-step, tests): the cycle waits and runs are deterministic
         self.cancel = threading.Event()   # set: a plan in progress gives up (BackgroundPlanner.close)
+        # the approach directions planned in worker processes (approach.plan_workers; started on
+        # the first plan): the same plan as in this process, in less wall time
+        self._plan_setup: Optional[bytes] = None
         self.planner = BackgroundPlanner(self) if background_planning else None
         self.reset()
 
@@ -521,13 +532,8 @@ class CaptureController:
         rng = np.random.default_rng(ap.random_seeds)      # deterministic multi-start
         lim = self.robot.joint_limit - self.cfg.ik.limit_margin_rad
         seeds += list(rng.uniform(-lim, lim, size=(ap.random_seeds, N_JOINTS)))
-        weights = np.array([3.0, 3.0, 2.0, 1.0, 0.3, 0.3])  # heavy proximal joints move the base most
         rejected: Dict[str, int] = {}
         self.plan_rejections = rejected
-
-        def reject(why):
-            rejected[why] = rejected.get(why, 0) + 1
-        fit_half = self.robot.tool_cage["inner_width_m"] / 2 - ap.fit_margin_m
         best: Optional[Plan] = None
         # every tilt level up to the last extra tilt is planned and the best score wins (a larger
         # lean can keep the arm more upright and turn the base less: exp2_1 0.29 rad at 16°
@@ -539,28 +545,70 @@ class CaptureController:
                   for group in levels]
         planned = set()        # a face normal already within a tilt of the line of sight (or facing
         for standoff, group in stages:   # away) gives the same direction at every level: planned once
+            units = []
             for tilt in group:
-                candidates = []
                 for spec in ap.directions:
                     for azimuth in ap.lean_azimuths_rad:
-                        if self.cancel.is_set():             # the background planner is closing
-                            return None
                         a_w, label = self._direction(spec, target_world, q0, tilt, azimuth)
                         key = tuple(np.round(a_w, 12)) + (standoff,)
-                        if key in planned:
-                            continue
-                        planned.add(key)
-                        mine = self._pose_candidates(a_w, label, target_world, seeds, base_p, base_q,
-                                                     fit_half, standoff, reject)
-                        # the solutions nearest to the current joints go on to the path prediction
-                        mine.sort(key=lambda c: float(np.sum(weights * np.abs(c[3] - joints))))
-                        candidates += mine[:ap.candidates_per_direction]
-                plan = self._best_path(candidates, q0, joints, target_world, limit, reject)
+                        if key not in planned:
+                            planned.add(key)
+                            units.append((a_w, label, standoff))
+            results = self._plan_units(units, target_world, q0, joints, limit, seeds)
+            if results is None:                  # the background planner is closing
+                return None
+            # in the directions' order, the first of equal scores: what one pass over them all
+            # (each tilt's candidates, then the tilts) keeps
+            for plan, why in results:
+                for k, n in why.items():
+                    rejected[k] = rejected.get(k, 0) + n
                 if plan is not None and (best is None or plan.score < best.score):
                     best = plan
             if best is not None:
                 break
         return best
+
+    def plan_direction(self, unit, target_world, q0, joints, limit, seeds) -> Tuple[Optional[Plan], Dict[str, int]]:
+        """One approach direction of :meth:`make_plan`: ``unit`` = (direction a_w unit world,
+        label, standoff m). Its pre-capture and capture poses from each IK seed
+        (:meth:`_pose_candidates`), the ``approach.candidates_per_direction`` nearest the current
+        ``joints`` (weighted: the heavy proximal joints move the base most), and the best path
+        to one of them (:meth:`_best_path`). Returns (that plan or None, rejection counts)."""
+        a_w, label, standoff = unit
+        ap = self.cfg.approach
+        rejected: Dict[str, int] = {}
+
+        def reject(why):
+            rejected[why] = rejected.get(why, 0) + 1
+        fit_half = self.robot.tool_cage["inner_width_m"] / 2 - ap.fit_margin_m
+        mine = self._pose_candidates(a_w, label, target_world, seeds, q0[:3], q0[3:7], fit_half,
+                                     standoff, reject)
+        mine.sort(key=lambda c: float(np.sum(PLAN_JOINT_WEIGHTS * np.abs(c[3] - joints))))
+        plan = self._best_path(mine[:ap.candidates_per_direction], q0, joints, target_world, limit,
+                               reject)
+        return plan, rejected
+
+    def _plan_units(self, units, target_world, q0, joints, limit, seeds) -> Optional[List]:
+        """:meth:`plan_direction` of each of ``units`` in order: in this process, or in
+        ``approach.plan_workers`` worker processes (:mod:`procan_ros.plan_pool`; a pool that
+        broke is replaced at the next plan and this one is planned here). None once
+        :attr:`cancel` is set."""
+        workers = min(self.cfg.approach.plan_workers, os.cpu_count() or 1)
+        if workers > 1 and len(units) > 1:
+            if self._plan_setup is None:
+                self._plan_setup = plan_pool.setup_bytes(self.robot, self.cfg, self.base_mass, self.reach)
+            try:
+                return plan_pool.shared_pool(workers).map(
+                    self._plan_setup, self.target_axes, units, target_world, q0, joints, limit,
+                    seeds, self.cancel)
+            except plan_pool.BrokenProcessPool:
+                pass
+        results = []
+        for unit in units:
+            if self.cancel.is_set():
+                return None
+            results.append(self.plan_direction(unit, target_world, q0, joints, limit, seeds))
+        return results
 
     def _plan(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[bool, Optional[Plan]]:
         """(ready, plan) for ``target_world``: inline, :meth:`make_plan` now; with a background
@@ -955,7 +1003,7 @@ class CaptureController:
                                          sc.settle_look_gain, sc.settle_look_rate_rad_s)
         jac = dyn.generalized_jacobian(self.model, self.data, q, "laser")[3:, 3:]
         lam2 = self.cfg.rmrc.damping_max ** 2
-        rates[3:] = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(3), omega)
+        rates[3:] = jac.T @ dyn.small_solve(jac @ jac.T + lam2 * np.eye(3), omega)
         # through the joint-space limiter (gain 1 on a goal one second ahead: the rates themselves)
         rates = rmrc.joint_space_rates(q[7:], q[7:] + rates, self._speed_limit(captured),
                                        self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,

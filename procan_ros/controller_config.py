@@ -130,6 +130,7 @@ class ApproachSettings:
     clearance_m: float
     via_tolerance_rad: float
     rotation_cost: float
+    plan_workers: int                     # processes the plan's directions are spread over (0, 1: the planner's own)
 
 
 @dataclass(frozen=True)
@@ -380,6 +381,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       predict_tolerance_m={"positive": True},
                       random_seeds={"nonneg": True, "integer": True},
                       candidates_per_direction={"positive": True, "integer": True},
+                      plan_workers={"nonneg": True, "integer": True},
                       standoff_max_transit_s={"positive": True},
                       min_leg_speed_scale={"nonneg": True, "upper": 1.0})
 

@@ -29,6 +29,11 @@ from procan_ros.robot_config import N_JOINTS, ConfigError, check_mass
 BASE = 6  # number of base coordinates in v
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
+try:  # numpy's LAPACK gufuncs (gesv), which np.linalg.solve wraps
+    from numpy.linalg import _umath_linalg as _lapack_gufuncs
+except ImportError:  # pragma: no cover - a numpy without them: the public call only
+    _lapack_gufuncs = None
+
 
 class ModelError(ValueError):
     """The robot description or an input vector is invalid; the message says which."""
@@ -80,6 +85,20 @@ def build_model(base_mass: Optional[float] = None, urdf: Path | str | None = Non
     return model
 
 
+def small_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` for the small float64 systems of the control and planning loops
+    (6×6: the base reaction, the IK's damped normal equations): the same LAPACK gufunc called
+    without the wrapper's per-call dispatch and error-state set-up, so the same result to the bit
+    at under half the cost (~4 µs against ~10 µs; one plan solves ~10⁵ of them). A result that
+    is not finite (a singular or non-finite ``a``; numpy then also warns) is solved again by
+    ``np.linalg.solve``, which raises ``LinAlgError``."""
+    if _lapack_gufuncs is not None and a.dtype == np.float64 and b.dtype == np.float64:
+        x = (_lapack_gufuncs.solve1 if b.ndim == 1 else _lapack_gufuncs.solve)(a, b)
+        if math.isfinite(x.sum()):
+            return x
+    return np.linalg.solve(a, b)
+
+
 def frame_id(model: pin.Model, name: str) -> int:
     if not model.existFrame(name):
         raise ModelError(f"frame {name!r} not in the model")
@@ -116,8 +135,11 @@ def _finite(name: str, value, length: int) -> np.ndarray:
 
 def check_q(model: pin.Model, q) -> np.ndarray:
     """Validate a configuration vector (length nq, finite, unit quaternion)."""
-    q = _finite("q", q, model.nq)
-    if abs(math.sqrt(float(q[3:7] @ q[3:7])) - 1.0) > 1e-6:
+    if not (isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (model.nq,)
+            and math.isfinite(q.sum())):      # the loops' own vectors pass without the copies
+        q = _finite("q", q, model.nq)
+    x, y, z, w = q[3:7].tolist()
+    if abs(math.sqrt(x * x + y * y + z * z + w * w) - 1.0) > 1e-6:
         raise ModelError(f"q's base quaternion is not unit (norm {np.linalg.norm(q[3:7]):.6g})")
     return q
 
@@ -180,13 +202,13 @@ def generalized_jacobian(model: pin.Model, data: pin.Data, q, frame: str = "tcp"
     h_b, h_bm = base_blocks(model, data, q)
     pin.computeJointJacobians(model, data, q)
     jac = pin.getFrameJacobian(model, data, frame_id(model, frame), reference)
-    return jac[:, BASE:] - jac[:, :BASE] @ np.linalg.solve(h_b, h_bm)
+    return jac[:, BASE:] - jac[:, :BASE] @ small_solve(h_b, h_bm)
 
 
 def free_flying_inertia(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     """H* = H_m − H_bmᵀ H_b⁻¹ H_bm (n×n): joint-space inertia of the arm with the base free."""
     h_b, h_bm, h_m = momentum_blocks(model, data, q)
-    return h_m - h_bm.T @ np.linalg.solve(h_b, h_bm)
+    return h_m - h_bm.T @ small_solve(h_b, h_bm)
 
 
 def momentum_in_base(model: pin.Model, q, momentum_world) -> np.ndarray:
@@ -210,7 +232,7 @@ def base_twist(model: pin.Model, data: pin.Data, q, joint_rates,
     rhs = -h_bm @ rates
     if momentum_world is not None:
         rhs = rhs + momentum_in_base(model, q, momentum_world)
-    return np.linalg.solve(h_b, rhs)
+    return small_solve(h_b, rhs)
 
 
 def base_twist_world(model: pin.Model, q, twist_local) -> np.ndarray:

@@ -81,7 +81,7 @@ def base_rate_map(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     """−H_b⁻¹ H_bm (6×6): base twist (base_link axes: v0 m/s, w0 rad/s) per joint rate, zero
     momentum. Rows 3..5 (B) are the base angular velocity per joint rate."""
     h_b, h_bm = dyn.base_blocks(model, data, q)
-    return -np.linalg.solve(h_b, h_bm)
+    return -dyn.small_solve(h_b, h_bm)
 
 
 def free_floating_step(model: pin.Model, data: pin.Data, q, rates, dt: float) -> np.ndarray:
@@ -450,7 +450,7 @@ def solve_ik(model: pin.Model, data: pin.Data, joints0, target_position, target_
         if (pos_err < settings.position_tolerance_m and ang_err < settings.axis_tolerance_rad) \
                 or it == settings.iterations:
             break
-        step = j.T @ np.linalg.solve(j @ j.T + damping, e)
+        step = j.T @ dyn.small_solve(j @ j.T + damping, e)
         length = norm(step)
         if length > settings.max_step_rad:
             step *= settings.max_step_rad / length

@@ -602,6 +602,9 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     c.make_plan(target, inp)
     assert c.plan_rejections.get("the cube does not fit the cage along this direction", 0) > 0
     candidates = []
+    c = CaptureController(ROBOT, replace(CFG, approach=replace(CFG.approach, plan_workers=0)),
+                          HEAVY, reach=REACH)       # the spy sees this process's directions only
+    c.target_axes = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
     original = c._best_path
 
     def spy(cands, *args, **kwargs):

@@ -1,0 +1,125 @@
+"""Worker processes for the APPROACH plan (ROS-free).
+
+A plan (:meth:`procan_ros.capture_phases.CaptureController.make_plan`) tries some fifty approach
+directions; each one's IK and free-floating path predictions
+(:meth:`~procan_ros.capture_phases.CaptureController.plan_direction`) depend on nothing the
+others compute. Python runs one thread at a time, so a planner thread uses one core however many
+there are: here each direction is planned in a worker process instead (``approach.plan_workers``
+of them), and the results are taken back in the directions' order, so the plan is the one a
+single process finds, to the bit (``test/test_plan_pool.py``).
+
+The workers are started with ``spawn`` (a fresh interpreter: nothing of the parent's threads,
+DDS participants or locks is inherited; nor its main script), once per process and worker count
+(:func:`shared_pool`), and each builds the controller it plans for once, from the pickled robot
+description, configuration and base mass (:func:`_plan_direction`).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+import sys
+import threading
+import types
+from concurrent.futures import Future, ProcessPoolExecutor, TimeoutError as FutureTimeout
+from concurrent.futures.process import BrokenProcessPool
+from typing import Dict, List, Optional, Sequence
+
+_controllers: Dict[bytes, object] = {}   # in a worker: the controller of each setup it was sent
+
+
+def _plan_direction(setup: bytes, target_axes, unit, target_world, q0, joints, limit, seeds):
+    """In a worker: :meth:`CaptureController.plan_direction` on the controller of ``setup``
+    (pickled (robot, config, base mass kg, reach bound)), built on its first use here."""
+    ctl = _controllers.get(setup)
+    if ctl is None:
+        from procan_ros.capture_phases import CaptureController
+        robot, config, base_mass, reach = pickle.loads(setup)
+        if len(_controllers) >= 4:        # a test session plans for many set-ups
+            _controllers.clear()
+        ctl = _controllers[setup] = CaptureController(robot, config, base_mass, reach=reach)
+    ctl.target_axes = target_axes
+    return ctl.plan_direction(unit, target_world, q0, joints, limit, seeds)
+
+
+def _started() -> bool:
+    return True
+
+
+def _exit_with_parent() -> None:
+    """In a worker (the pool's initializer): exit when the process that started it is gone,
+    however it ended (a node killed after its SIGINT hung leaves no worker behind)."""
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=lambda: (parent.join(), os._exit(0)), daemon=True).start()
+
+
+class PlanPool:
+    """``workers`` spawned processes planning approach directions (:meth:`map`)."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self.executor = ProcessPoolExecutor(max_workers=self.workers,
+                                            mp_context=multiprocessing.get_context("spawn"),
+                                            initializer=_exit_with_parent)
+        self.broken = False
+        # start them all now (each imports numpy and Pinocchio, ~1-2 s), not in the first plan;
+        # with the main module hidden: a spawned worker runs the parent's main script again
+        # unless it is guarded by `if __name__ == "__main__"` (a plain script that plans would
+        # start workers from its workers), and the workers need nothing of it
+        main = sys.modules.get("__main__")
+        sys.modules["__main__"] = types.ModuleType("__main__")
+        try:
+            for _ in range(self.workers):
+                self.executor.submit(_started)
+        finally:
+            sys.modules["__main__"] = main
+
+    def map(self, setup: bytes, target_axes, units: Sequence, target_world, q0, joints, limit,
+            seeds, cancel: threading.Event) -> Optional[List]:
+        """:meth:`CaptureController.plan_direction` of each of ``units``, in their order; None
+        when ``cancel`` is set meanwhile (the units not started are dropped)."""
+        futures: List[Future] = [
+            self.executor.submit(_plan_direction, setup, target_axes, unit, target_world, q0,
+                                 joints, limit, seeds) for unit in units]
+        results = []
+        try:
+            for future in futures:
+                while True:
+                    if cancel.is_set():
+                        return None
+                    try:
+                        results.append(future.result(timeout=0.1))
+                        break
+                    except FutureTimeout:
+                        continue
+        except BrokenProcessPool:
+            self.broken = True
+            raise
+        finally:     # cancelled, interrupted or failed: the directions not started are dropped
+            for f in futures:
+                f.cancel()
+        return results
+
+    def close(self) -> None:
+        """Stop the workers once they finish the direction in hand (~0.1-1 s)."""
+        self.executor.shutdown(wait=False, cancel_futures=True)
+
+
+_pools: Dict[int, PlanPool] = {}
+_pools_lock = threading.Lock()
+
+
+def shared_pool(workers: int) -> PlanPool:
+    """This process's pool of ``workers`` processes (started on the first call; a broken one,
+    a worker having died, is replaced)."""
+    with _pools_lock:
+        pool = _pools.get(workers)
+        if pool is None or pool.broken:
+            pool = _pools[workers] = PlanPool(workers)
+        return pool
+
+
+def setup_bytes(robot, config, base_mass: float, reach) -> bytes:
+    """What a worker builds its controller from (the key of its cache)."""
+    return pickle.dumps((robot, config, float(base_mass), reach))

@@ -1,0 +1,100 @@
+"""The APPROACH plan in worker processes (procan_ros/plan_pool.py): the same plan as in one
+process, to the bit; cancellable; safe from a plain script; no worker outlives its parent.
+(approach.plan_workers is validated in test_rmrc.py.)"""
+import subprocess
+import sys
+import textwrap
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from procan_ros import plan_pool
+from procan_ros.capture_phases import CaptureController, ControlInput
+from procan_ros.controller_config import load_controller_config
+from procan_ros.reach_bound import ReachBound
+from procan_ros.robot_config import load_robot_config
+
+ROBOT = load_robot_config()
+CFG = load_controller_config()
+HEAVY = ROBOT.base_mass("heavy")
+REACH = ReachBound(0.0, 0.668, np.zeros(6), np.zeros(6), HEAVY)
+ROOT = Path(__file__).resolve().parent.parent
+# exp2_1's find pose in the whole graph (benchmarks/plan_benchmark.py): the cheapest plan there
+EXP2_1_INPUT = ControlInput(2.46, np.array([0.0, 2.6, 2.6, 0.3048, -0.7187, 0.0]), np.zeros(6),
+                            np.array([-0.00108, 0.00024, -0.00186]),
+                            np.array([-0.0096, -0.00353, 0.01202, 0.99988]) / np.linalg.norm([-0.0096, -0.00353, 0.01202, 0.99988]),
+                            None, False)
+EXP2_1_TARGET = np.array([0.2986, 0.0028, 0.3987])
+
+
+def workers(n):
+    return replace(CFG, approach=replace(CFG.approach, plan_workers=n))
+
+
+def test_the_workers_plan_what_one_process_plans():
+    here = CaptureController(ROBOT, workers(0), HEAVY, reach=REACH)
+    pooled = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
+    a = here.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
+    b = pooled.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
+    assert a is not None and b is not None
+    assert a.label == b.label
+    assert a.score == b.score and a.predicted_rotation == b.predicted_rotation
+    assert np.array_equal(a.pre_joints, b.pre_joints) and np.array_equal(a.capture_joints, b.capture_joints)
+    assert all(np.array_equal(x, y) for x, y in zip(a.via, b.via)) and len(a.via) == len(b.via)
+    assert a.advance_speed == b.advance_speed
+    assert here.plan_rejections == pooled.plan_rejections and sum(here.plan_rejections.values()) > 0
+
+
+def test_a_cancelled_plan_returns_none_from_the_workers():
+    c = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
+    c.cancel.set()
+    assert c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT) is None
+    pool = plan_pool.shared_pool(2)
+    # the pool is still usable afterwards
+    assert pool.executor.submit(int).result(timeout=60) == 0
+
+
+def test_a_script_without_a_main_guard_starts_workers(tmp_path):
+    """Spawned workers do not run the parent's main script again (it would start workers of
+    its own: multiprocessing's RuntimeError), and they exit with it."""
+    script = tmp_path / "plans.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from procan_ros import plan_pool
+        pool = plan_pool.shared_pool(2)
+        print("answer", pool.executor.submit(int, "7").result(timeout=60))
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["answer", "7"]
+    assert "RuntimeError" not in out.stderr
+
+
+def test_a_worker_exits_when_its_parent_is_killed(tmp_path):
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from procan_ros import plan_pool
+        pool = plan_pool.shared_pool(2)
+        print(pool.executor.submit(os.getpid).result(timeout=60), flush=True)
+        time.sleep(60)
+    """))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(parent.stdout.readline())
+        parent.kill()
+        parent.wait(timeout=10)
+        gone = threading.Event()
+        for _ in range(100):
+            if not Path(f"/proc/{worker}").exists() or \
+                    Path(f"/proc/{worker}/stat").read_text().split()[2] == "Z":
+                gone.set()
+                break
+            threading.Event().wait(0.1)
+        assert gone.is_set(), f"worker {worker} outlived its killed parent"
+    finally:
+        parent.kill()
