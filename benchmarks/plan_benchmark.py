@@ -56,7 +56,8 @@ def main() -> int:
         cfg = dataclasses.replace(cfg, approach=dataclasses.replace(cfg.approach, plan_workers=args.workers))
     if cfg.approach.plan_workers > 1:
         pool = plan_pool.shared_pool(cfg.approach.plan_workers)
-        pool.executor.submit(int).result()          # the workers are up
+        for f in [pool.executor.submit(time.sleep, 0.5) for _ in range(pool.workers)]:
+            f.result()                              # every worker is up
     print(f"plan_workers {cfg.approach.plan_workers}")
     for name in args.scenarios:
         t, joints, base_p, base_q, target = FIND_POSES[name]

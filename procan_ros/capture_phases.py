@@ -240,6 +240,8 @@ class CaptureController:
         # the approach directions planned in worker processes (approach.plan_workers; started on
         # the first plan): the same plan as in this process, in less wall time
         self._plan_setup: Optional[bytes] = None
+        if self._plan_workers() > 1:     # started now (~1-2 s), not in the first plan
+            plan_pool.shared_pool(self._plan_workers())
         self.planner = BackgroundPlanner(self) if background_planning else None
         self.reset()
 
@@ -568,6 +570,9 @@ class CaptureController:
                 break
         return best
 
+    def _plan_workers(self) -> int:
+        return min(self.cfg.approach.plan_workers, os.cpu_count() or 1)
+
     def plan_direction(self, unit, target_world, q0, joints, limit, seeds) -> Tuple[Optional[Plan], Dict[str, int]]:
         """One approach direction of :meth:`make_plan`: ``unit`` = (direction a_w unit world,
         label, standoff m). Its pre-capture and capture poses from each IK seed
@@ -593,7 +598,7 @@ class CaptureController:
         ``approach.plan_workers`` worker processes (:mod:`procan_ros.plan_pool`; a pool that
         broke is replaced at the next plan and this one is planned here). None once
         :attr:`cancel` is set."""
-        workers = min(self.cfg.approach.plan_workers, os.cpu_count() or 1)
+        workers = self._plan_workers()
         if workers > 1 and len(units) > 1:
             if self._plan_setup is None:
                 self._plan_setup = plan_pool.setup_bytes(self.robot, self.cfg, self.base_mass, self.reach)
@@ -601,8 +606,8 @@ class CaptureController:
                 return plan_pool.shared_pool(workers).map(
                     self._plan_setup, self.target_axes, units, target_world, q0, joints, limit,
                     seeds, self.cancel)
-            except plan_pool.BrokenProcessPool:
-                pass
+            except Exception:   # the pool failed (a worker died, or the interpreter is exiting);
+                pass            # planning itself failing fails here again, in this process
         results = []
         for unit in units:
             if self.cancel.is_set():

@@ -15,9 +15,11 @@ description, configuration and base mass (:func:`_plan_direction`).
 """
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import os
 import pickle
+import signal
 import sys
 import threading
 import types
@@ -37,6 +39,8 @@ def _plan_direction(setup: bytes, target_axes, unit, target_world, q0, joints, l
         robot, config, base_mass, reach = pickle.loads(setup)
         if len(_controllers) >= 4:        # a test session plans for many set-ups
             _controllers.clear()
+        # (planning here, in this process: a worker starts no workers)
+        config = dataclasses.replace(config, approach=dataclasses.replace(config.approach, plan_workers=0))
         ctl = _controllers[setup] = CaptureController(robot, config, base_mass, reach=reach)
     ctl.target_axes = target_axes
     return ctl.plan_direction(unit, target_world, q0, joints, limit, seeds)
@@ -46,9 +50,16 @@ def _started() -> bool:
     return True
 
 
-def _exit_with_parent() -> None:
+def _worker_start() -> None:
     """In a worker (the pool's initializer): exit when the process that started it is gone,
-    however it ended (a node killed after its SIGINT hung leaves no worker behind)."""
+    however it ended (a node killed after its SIGINT hung leaves no worker behind); leave a
+    terminal's Ctrl-C to the parent (which stops the pool); yield the cores to the control cycle
+    and the simulation (nice +5)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(5)
+    except OSError:  # pragma: no cover - not allowed here: plan at the same priority
+        pass
     parent = multiprocessing.parent_process()
     if parent is not None:
         threading.Thread(target=lambda: (parent.join(), os._exit(0)), daemon=True).start()
@@ -61,7 +72,7 @@ class PlanPool:
         self.workers = int(workers)
         self.executor = ProcessPoolExecutor(max_workers=self.workers,
                                             mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=_exit_with_parent)
+                                            initializer=_worker_start)
         self.broken = False
         # start them all now (each imports numpy and Pinocchio, ~1-2 s), not in the first plan;
         # with the main module hidden: a spawned worker runs the parent's main script again
@@ -79,11 +90,12 @@ class PlanPool:
             seeds, cancel: threading.Event) -> Optional[List]:
         """:meth:`CaptureController.plan_direction` of each of ``units``, in their order; None
         when ``cancel`` is set meanwhile (the units not started are dropped)."""
-        futures: List[Future] = [
-            self.executor.submit(_plan_direction, setup, target_axes, unit, target_world, q0,
-                                 joints, limit, seeds) for unit in units]
+        futures: List[Future] = []
         results = []
         try:
+            for unit in units:
+                futures.append(self.executor.submit(_plan_direction, setup, target_axes, unit,
+                                                    target_world, q0, joints, limit, seeds))
             for future in futures:
                 while True:
                     if cancel.is_set():
@@ -93,7 +105,7 @@ class PlanPool:
                         break
                     except FutureTimeout:
                         continue
-        except BrokenProcessPool:
+        except BrokenProcessPool:   # a worker died: the next plan gets a new pool
             self.broken = True
             raise
         finally:     # cancelled, interrupted or failed: the directions not started are dropped

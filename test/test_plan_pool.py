@@ -1,16 +1,19 @@
 """The APPROACH plan in worker processes (procan_ros/plan_pool.py): the same plan as in one
 process, to the bit; cancellable; safe from a plain script; no worker outlives its parent.
 (approach.plan_workers is validated in test_rmrc.py.)"""
+import os
+import signal
 import subprocess
 import sys
 import textwrap
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from procan_ros import plan_pool
 from procan_ros.capture_phases import CaptureController, ControlInput
 from procan_ros.controller_config import load_controller_config
 from procan_ros.reach_bound import ReachBound
@@ -29,14 +32,24 @@ EXP2_1_INPUT = ControlInput(2.46, np.array([0.0, 2.6, 2.6, 0.3048, -0.7187, 0.0]
 EXP2_1_TARGET = np.array([0.2986, 0.0028, 0.3987])
 
 
+needs_two_cores = pytest.mark.skipif((os.cpu_count() or 1) < 2,
+                                     reason="plans in workers only with two cores or more")
+
+
 def workers(n):
     return replace(CFG, approach=replace(CFG.approach, plan_workers=n))
 
 
+def not_here(*_args, **_kwargs):
+    raise AssertionError("planned in the test's process, not in the workers")
+
+
+@needs_two_cores
 def test_the_workers_plan_what_one_process_plans():
     here = CaptureController(ROBOT, workers(0), HEAVY, reach=REACH)
     pooled = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
     a = here.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
+    pooled.plan_direction = not_here        # (the workers' controllers have their own)
     b = pooled.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
     assert a is not None and b is not None
     assert a.label == b.label
@@ -47,13 +60,19 @@ def test_the_workers_plan_what_one_process_plans():
     assert here.plan_rejections == pooled.plan_rejections and sum(here.plan_rejections.values()) > 0
 
 
-def test_a_cancelled_plan_returns_none_from_the_workers():
+@needs_two_cores
+def test_a_plan_cancelled_meanwhile_returns_none_and_the_workers_plan_on():
     c = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
-    c.cancel.set()
-    assert c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT) is None
-    pool = plan_pool.shared_pool(2)
-    # the pool is still usable afterwards
-    assert pool.executor.submit(int).result(timeout=60) == 0
+    c.plan_direction = not_here
+    timer = threading.Timer(0.3, c.cancel.set)   # a plan takes seconds
+    timer.start()
+    try:
+        assert c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT) is None
+    finally:
+        timer.cancel()
+    c.cancel.clear()
+    plan = c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
+    assert plan is not None and plan.label.startswith("[0, 0, 1]")
 
 
 def test_a_script_without_a_main_guard_starts_workers(tmp_path):
@@ -73,28 +92,37 @@ def test_a_script_without_a_main_guard_starts_workers(tmp_path):
     assert "RuntimeError" not in out.stderr
 
 
-def test_a_worker_exits_when_its_parent_is_killed(tmp_path):
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def test_the_workers_exit_when_their_parent_is_killed(tmp_path):
     script = tmp_path / "parent.py"
     script.write_text(textwrap.dedent(f"""
         import os, sys, time
         sys.path.insert(0, {str(ROOT)!r})
         from procan_ros import plan_pool
         pool = plan_pool.shared_pool(2)
-        print(pool.executor.submit(os.getpid).result(timeout=60), flush=True)
+        pool.executor.submit(int).result(timeout=60)
+        print(*pool.executor._processes, flush=True)
         time.sleep(60)
     """))
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    pids = []
     try:
-        worker = int(parent.stdout.readline())
+        pids = [int(p) for p in parent.stdout.readline().split()]
+        assert len(pids) == 2 and all(_alive(p) for p in pids)
         parent.kill()
         parent.wait(timeout=10)
-        gone = threading.Event()
-        for _ in range(100):
-            if not Path(f"/proc/{worker}").exists() or \
-                    Path(f"/proc/{worker}/stat").read_text().split()[2] == "Z":
-                gone.set()
-                break
-            threading.Event().wait(0.1)
-        assert gone.is_set(), f"worker {worker} outlived its killed parent"
+        deadline = time.monotonic() + 10
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in pids), "a worker outlived its killed parent"
     finally:
         parent.kill()
+        for p in pids:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
