@@ -113,10 +113,6 @@ class PlanPool:
                 f.cancel()
         return results
 
-    def close(self) -> None:
-        """Stop the workers once they finish the direction in hand (~0.1-1 s)."""
-        self.executor.shutdown(wait=False, cancel_futures=True)
-
 
 _pools: Dict[int, PlanPool] = {}
 _pools_lock = threading.Lock()
