@@ -237,8 +237,8 @@ class CaptureController:
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
         # seconds); inline (lock-step, tests): the cycle waits and runs are deterministic
         self.cancel = threading.Event()   # set: a plan in progress gives up (BackgroundPlanner.close)
-        # the approach directions planned in worker processes (approach.plan_workers; started on
-        # the first plan): the same plan as in this process, in less wall time
+        # the approach directions planned in worker processes (approach.plan_workers; the pool is
+        # this process's, shared by its controllers): the same plan as here, in less wall time
         self._plan_setup: Optional[bytes] = None
         if self._plan_workers() > 1:     # started now (~1-2 s), not in the first plan
             plan_pool.shared_pool(self._plan_workers())
