@@ -240,8 +240,9 @@ class CaptureController:
         # the approach directions planned in worker processes (approach.plan_workers; the pool is
         # this process's, shared by its controllers): the same plan as here, in less wall time
         self._plan_setup: Optional[bytes] = None
-        if self._plan_workers() > 1:     # started now (~1-2 s), not in the first plan
-            plan_pool.shared_pool(self._plan_workers())
+        workers = self._plan_workers()
+        if workers > 1:                  # started now (~1-2 s), not in the first plan
+            plan_pool.shared_pool(workers)
         self.planner = BackgroundPlanner(self) if background_planning else None
         self.reset()
 

@@ -24,12 +24,14 @@ CFG = load_controller_config()
 HEAVY = ROBOT.base_mass("heavy")
 REACH = ReachBound(0.0, 0.668, np.zeros(6), np.zeros(6), HEAVY)
 ROOT = Path(__file__).resolve().parent.parent
-# exp2_1's find pose in the whole graph (benchmarks/plan_benchmark.py): the cheapest plan there
-EXP2_1_INPUT = ControlInput(2.46, np.array([0.0, 2.6, 2.6, 0.3048, -0.7187, 0.0]), np.zeros(6),
-                            np.array([-0.00108, 0.00024, -0.00186]),
-                            np.array([-0.0096, -0.00353, 0.01202, 0.99988]) / np.linalg.norm([-0.0096, -0.00353, 0.01202, 0.99988]),
-                            None, False)
-EXP2_1_TARGET = np.array([0.2986, 0.0028, 0.3987])
+# exp2_1's find pose in the whole graph (benchmarks/plan_benchmark.py): t s, joints rad, base
+# position m and quaternion (x y z w), the target fix m (world); the cheapest plan there
+_T, _JOINTS, _BASE_P, _BASE_Q, _TARGET = (2.46, [0.0, 2.6, 2.6, 0.3048, -0.7187, 0.0],
+                                          [-0.00108, 0.00024, -0.00186],
+                                          [-0.0096, -0.00353, 0.01202, 0.99988], [0.2986, 0.0028, 0.3987])
+EXP2_1_INPUT = ControlInput(_T, np.array(_JOINTS), np.zeros(6), np.array(_BASE_P),
+                            np.array(_BASE_Q) / np.linalg.norm(_BASE_Q), None, False)
+EXP2_1_TARGET = np.array(_TARGET)
 
 
 needs_two_cores = pytest.mark.skipif((os.cpu_count() or 1) < 2,
