@@ -46,7 +46,7 @@ def main() -> int:
         times[out.phase].append(time.perf_counter() - s)
         if out.tool_close and not captured and np.linalg.norm(rmrc.tcp_pose(c.model, c.data, q)[0] - target) < 0.03:
             captured = True
-        model, data = (c.payload_model, c.payload_data) if captured else (c.model, c.data)
+        model, data = (c.motion_planner.payload_model, c.motion_planner.payload_data) if captured else (c.model, c.data)
         vb = rmrc.base_rate_map(model, data, q) @ out.rates
         q = pin.integrate(model, q, np.concatenate([vb, out.rates]) * dt)
         if captured:

@@ -1,8 +1,8 @@
 """Worker processes for the APPROACH plan (ROS-free).
 
-A plan (:meth:`procan_ros.capture_phases.CaptureController.make_plan`) tries some fifty approach
+A plan (:meth:`procan_ros.motion_planner.MotionPlanner.make_plan`) tries some fifty approach
 directions; each one's IK and free-floating path predictions
-(:meth:`~procan_ros.capture_phases.CaptureController.plan_direction`) depend on nothing the
+(:meth:`~procan_ros.motion_planner.MotionPlanner.plan_direction`) depend on nothing the
 others compute. Python runs one thread at a time, so a planner thread uses one core however many
 there are: here each direction is planned in a worker process instead (``approach.plan_workers``
 of them), and the results are taken back in the directions' order, so the plan is the one a
@@ -10,7 +10,7 @@ single process finds, to the bit (``test/test_plan_pool.py``).
 
 The workers are started with ``spawn`` (a fresh interpreter: nothing of the parent's threads,
 DDS participants or locks is inherited; nor its main script), once per process and worker count
-(:func:`shared_pool`), and each builds the controller it plans for once, from the pickled robot
+(:func:`shared_pool`), and each builds the planner it plans with once, from the pickled robot
 description, configuration and base mass (:func:`_plan_direction`).
 """
 from __future__ import annotations
@@ -27,23 +27,23 @@ from concurrent.futures import Future, ProcessPoolExecutor, TimeoutError as Futu
 from concurrent.futures.process import BrokenProcessPool
 from typing import Dict, List, Optional, Sequence
 
-_controllers: Dict[bytes, object] = {}   # in a worker: the controller of each setup it was sent
+_planners: Dict[bytes, object] = {}   # in a worker: the planner of each setup it was sent
 
 
 def _plan_direction(setup: bytes, target_axes, unit, target_world, q0, joints, limit, seeds):
-    """In a worker: :meth:`CaptureController.plan_direction` on the controller of ``setup``
-    (pickled (robot, config, base mass kg, reach bound)), built on its first use here."""
-    ctl = _controllers.get(setup)
-    if ctl is None:
-        from procan_ros.capture_phases import CaptureController
-        robot, config, base_mass, reach = pickle.loads(setup)
-        if len(_controllers) >= 4:        # a test session plans for many set-ups
-            _controllers.clear()
+    """In a worker: :meth:`MotionPlanner.plan_direction` on the planner of ``setup`` (pickled
+    (robot, config, base mass kg): :func:`setup_bytes`), built on its first use here."""
+    planner = _planners.get(setup)
+    if planner is None:
+        from procan_ros.motion_planner import MotionPlanner
+        robot, config, base_mass = pickle.loads(setup)
+        if len(_planners) >= 4:        # a test session plans for many set-ups
+            _planners.clear()
         # (planning here, in this process: a worker starts no workers)
         config = dataclasses.replace(config, approach=dataclasses.replace(config.approach, plan_workers=0))
-        ctl = _controllers[setup] = CaptureController(robot, config, base_mass, reach=reach)
-    ctl.target_axes = target_axes
-    return ctl.plan_direction(unit, target_world, q0, joints, limit, seeds)
+        planner = _planners[setup] = MotionPlanner(robot, config, base_mass)
+    planner.target_axes = target_axes
+    return planner.plan_direction(unit, target_world, q0, joints, limit, seeds)
 
 
 def _started() -> bool:
@@ -88,7 +88,7 @@ class PlanPool:
 
     def map(self, setup: bytes, target_axes, units: Sequence, target_world, q0, joints, limit,
             seeds, cancel: threading.Event) -> Optional[List]:
-        """:meth:`CaptureController.plan_direction` of each of ``units``, in their order; None
+        """:meth:`MotionPlanner.plan_direction` of each of ``units``, in their order; None
         when ``cancel`` is set meanwhile (the units not started are dropped)."""
         futures: List[Future] = []
         results = []
@@ -128,6 +128,6 @@ def shared_pool(workers: int) -> PlanPool:
         return pool
 
 
-def setup_bytes(robot, config, base_mass: float, reach) -> bytes:
-    """What a worker builds its controller from (the key of its cache)."""
-    return pickle.dumps((robot, config, float(base_mass), reach))
+def setup_bytes(robot, config, base_mass: float) -> bytes:
+    """What a worker builds its planner from (the key of its cache)."""
+    return pickle.dumps((robot, config, float(base_mass)))

@@ -17,9 +17,10 @@ from scipy.optimize import least_squares
 
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
-from procan_ros.capture_phases import (LEG_TOO_FAST, CaptureController, ControlInput, Phase, Plan,
-                                       TargetEstimate, approach_axes, estimate_problem)
+from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, TargetEstimate,
+                                       approach_axes, estimate_problem)
 from procan_ros.controller_config import load_controller_config
+from procan_ros.motion_planner import LEG_TOO_FAST, Plan
 from procan_ros.reach_bound import ReachBound
 from procan_ros.robot_config import load_robot_config
 
@@ -61,8 +62,8 @@ class KinematicPlant:
             self.closes += 1
             if np.linalg.norm(tcp - self.target) <= 0.03:
                 self.captured = True
-        model = self.c.payload_model if self.captured else self.c.model
-        data = self.c.payload_data if self.captured else self.c.data
+        model = self.c.motion_planner.payload_model if self.captured else self.c.model
+        data = self.c.motion_planner.payload_data if self.captured else self.c.data
         vb = rmrc.base_rate_map(model, data, self.q) @ out.rates
         self.q = pin.integrate(model, self.q, np.concatenate([vb, out.rates]) * DT)
         if self.captured:  # the held cube rides with the TCP
@@ -138,7 +139,7 @@ def test_a_plan_arrives_at_its_pre_capture_pose_once_the_base_has_moved(controll
     plan = c.make_plan(target, inp)
     if plan is not None:
         q0 = dyn.configuration(np.zeros(3), base_q, inp.joint_position)
-        qf, _, _, _ = c.simulate_path(q0, plan.via + [plan.pre_joints], ROBOT.velocity_limit)
+        qf, _, _, _ = c.motion_planner.simulate_path(q0, plan.via + [plan.pre_joints], ROBOT.velocity_limit)
         pre = target - plan.standoff * plan.direction
         assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre) < 0.02, plan.label
     else:
@@ -253,7 +254,7 @@ def test_full_cycle_kinematic_to_done(controller):
     goal = controller.retract_goal
     assert np.max(np.abs(plant.q[7:] - goal)) < CFG.retract.tolerance_rad + 1e-6
     np.testing.assert_allclose(goal[1:3], STOWED[1:3])      # the stowed fold of shoulder and elbow
-    name, keep, rotation, _ = controller.retract_prediction
+    name, keep, rotation, _ = controller.motion_planner.retract_prediction
     free = [j for j in range(6) if j not in keep]
     np.testing.assert_allclose(goal[free], STOWED[free])
     assert keep in CFG.retract.keep_joint_options
@@ -264,15 +265,15 @@ def test_retraction_keeps_the_wrist_when_that_turns_the_base_less(controller):
     base far more than folding j2/j3 with the wrist kept; the held cube stays clear of the robot."""
     c = fresh(controller)
     q = dyn.configuration(joints=[0.25, 1.63, 1.60, -0.21, -1.34, 0.05])
-    vias, goal = c.plan_retract(q)
-    name, keep, rotation, _ = c.retract_prediction
+    vias, goal = c.motion_planner.plan_retract(q, c.retract_pose)
+    name, keep, rotation, _ = c.motion_planner.retract_prediction
     assert keep == (0, 3, 4, 5)
     np.testing.assert_allclose(goal, [0.25, STOWED[1], STOWED[2], -0.21, -1.34, 0.05])
     stowed_goal = STOWED.copy()
     stowed_goal[0] = 0.25
-    _, rot_stowed, _, _ = c.simulate_path(q, [stowed_goal], ROBOT.velocity_limit_payload, payload=True)
+    _, rot_stowed, _, _ = c.motion_planner.simulate_path(q, [stowed_goal], ROBOT.velocity_limit_payload, payload=True)
     assert rotation < rot_stowed - 0.1
-    _, _, clear, _ = c.simulate_path(q, vias + [goal], ROBOT.velocity_limit_payload, payload=True,
+    _, _, clear, _ = c.motion_planner.simulate_path(q, vias + [goal], ROBOT.velocity_limit_payload, payload=True,
                                      held_clearance=True)
     assert clear >= CFG.approach.clearance_m
 
@@ -565,7 +566,7 @@ def test_background_planning_holds_then_takes_the_same_plan():
         plant = KinematicPlant(background, STOWED)
         out = plant.step()
         assert out.phase == "SCAN" and "planning" in out.reason and not np.any(out.rates)
-        background.planner.future.result(timeout=120)
+        background.background_planner.future.result(timeout=120)
         out = plant.step()
         assert out.phase == "APPROACH", out.reason
         ref = inline.make_plan(TARGET, ControlInput(0.0, STOWED, np.zeros(6), np.zeros(3),
@@ -577,18 +578,18 @@ def test_background_planning_holds_then_takes_the_same_plan():
         plant = KinematicPlant(background, STOWED)
         assert plant.step().phase == "SCAN"
         background.reset()
-        background.planner.future.result(timeout=120)
+        background.background_planner.future.result(timeout=120)
         assert plant.step().phase == "SCAN"
         # closing gives up the plan in progress at once
-        future = background.planner.future
+        future = background.background_planner.future
         t0 = time.monotonic()
-        background.planner.close()
+        background.background_planner.close()
         while not future.done() and time.monotonic() - t0 < 5.0:   # (wait() misses a cancel)
             time.sleep(0.01)
         assert time.monotonic() - t0 < 1.0
         assert future.cancelled() or future.result()[0] is None
     finally:
-        background.planner.close()
+        background.background_planner.close()
 
 
 def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
@@ -605,16 +606,16 @@ def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
     c = CaptureController(ROBOT, replace(CFG, approach=replace(CFG.approach, plan_workers=0)),
                           HEAVY, reach=REACH)       # the spy sees this process's directions only
     c.target_axes = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
-    original = c._best_path
+    original = c.motion_planner._best_path
 
     def spy(cands, *args, **kwargs):
         candidates.extend(cands)
         return original(cands, *args, **kwargs)
-    c._best_path = spy
+    c.motion_planner._best_path = spy
     try:
         c.make_plan(target, inp)
     finally:
-        del c._best_path
+        del c.motion_planner._best_path
     tilts = [min(rmrc.axis_angle_error(a, c.target_axes @ n) for n in np.asarray(CFG.approach.directions, float))
              for a, *_ in candidates]
     assert candidates and max(tilts) > CFG.approach.max_tilt_rad + 1e-6
@@ -703,9 +704,9 @@ def _light_base_candidate(tilt, cfg=CFG):
     normal leant ``tilt`` rad, from EXP2_FOUND."""
     c = CaptureController(ROBOT, cfg, LIGHT, reach=ReachBound(0.0, 0.56, np.zeros(6), np.zeros(6), LIGHT))
     q0 = dyn.configuration(joints=EXP2_FOUND)
-    a_w, label = c._direction([0.0, 0.0, 1.0], TARGET, q0, tilt)
+    a_w, label = c.motion_planner._direction([0.0, 0.0, 1.0], TARGET, q0, tilt)
     fit = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
-    cands = c._pose_candidates(a_w, label, TARGET, [EXP2_FOUND], q0[:3], q0[3:7], fit, 0.16,
+    cands = c.motion_planner._pose_candidates(a_w, label, TARGET, [EXP2_FOUND], q0[:3], q0[3:7], fit, 0.16,
                                lambda why: None)      # the 16 cm standoff these were measured at
     assert cands
     return c, q0, cands[0]
@@ -717,7 +718,7 @@ def _end_on_pose(c, q0, name, pre, pre_w, r_w, limit):
     lim = ROBOT.joint_limit - CFG.ik.limit_margin_rad
 
     def residual(g):
-        qf, _, _, _ = c.simulate_path(q0, c._path(name, EXP2_FOUND, g), limit)
+        qf, _, _, _ = c.motion_planner.simulate_path(q0, c.motion_planner._path(name, EXP2_FOUND, g), limit)
         tcp, rot = rmrc.tcp_pose(c.model, c.data, qf)
         return np.concatenate([tcp - pre_w, 0.1 * pin.log3(r_w @ rot.T)])
     sol = least_squares(residual, np.clip(pre, -lim + 1e-6, lim - 1e-6), bounds=(-lim, lim), diff_step=1e-3)
@@ -734,8 +735,8 @@ def test_a_path_end_off_its_pre_capture_pose_is_re_solved_on_and_else_rejected()
 
     def end_offset(c, cand):
         _, r_w, _, pre, _, pre_w = cand
-        fixed = c._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
-        qf, _, _, _ = c.simulate_path(q0, c._path("line", EXP2_FOUND, fixed), limit)
+        fixed = c.motion_planner._resolved_goal(q0, EXP2_FOUND, "line", pre, pre_w, r_w, limit)
+        qf, _, _, _ = c.motion_planner.simulate_path(q0, c.motion_planner._path("line", EXP2_FOUND, fixed), limit)
         return float(np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w))
     c, q0, cand = _light_base_candidate(0.28)
     assert end_offset(c, cand) < 0.012                              # 1.0 cm after 12 re-solves
@@ -743,7 +744,7 @@ def test_a_path_end_off_its_pre_capture_pose_is_re_solved_on_and_else_rejected()
     c, q0, cand = _light_base_candidate(0.28, replace(CFG, approach=three))
     assert end_offset(c, cand) > CFG.approach.arrive_position_m     # 6 cm after 3
     rejected = {}
-    assert c._best_path([cand], q0, EXP2_FOUND, TARGET, limit,
+    assert c.motion_planner._best_path([cand], q0, EXP2_FOUND, TARGET, limit,
                         lambda why: rejected.__setitem__(why, rejected.get(why, 0) + 1)) is None
     # every path option ends 6-7 cm off (and within 1 cm of the cube: without the check they
     # were rejected as clipping, and the last one's clearance was 0.1 mm from passing)
@@ -758,12 +759,12 @@ def test_a_capture_leg_the_servo_cannot_follow_is_rejected(controller):
     c, q0, (a_w, r_w, _, pre, cap, pre_w) = _light_base_candidate(0.28)
     limit = ROBOT.velocity_limit
     end = _end_on_pose(c, q0, "arm first", pre, pre_w, r_w, limit)
-    qf, _, clear, _ = c.simulate_path(q0, c._path("arm first", EXP2_FOUND, end), limit, TARGET)
+    qf, _, clear, _ = c.motion_planner.simulate_path(q0, c.motion_planner._path("arm first", EXP2_FOUND, end), limit, TARGET)
     assert clear > CFG.approach.clearance_m
-    assert c._servo_line_rotation(qf, TARGET, r_w, limit) is None
-    assert c._capture_leg_rotation(qf, cap, TARGET, r_w, a_w, limit) is None
+    assert c.motion_planner._servo_line_rotation(qf, TARGET, r_w, limit) is None
+    assert c.motion_planner._capture_leg_rotation(qf, cap, TARGET, r_w, a_w, limit) is None
     plant, _ = _into_servo(controller)
-    assert controller._servo_line_rotation(plant.q, TARGET, controller.plan.rotation, limit) is not None
+    assert controller.motion_planner._servo_line_rotation(plant.q, TARGET, controller.plan.rotation, limit) is not None
 
 
 
@@ -884,7 +885,7 @@ def test_the_light_base_path_end_is_re_solved_until_the_path_meets_the_pre_captu
     plan = c.make_plan(np.array(target), inp)
     assert plan is not None, c.plan_rejections
     pre_w = np.array(target) - plan.standoff * plan.direction
-    qf, rot, clear, _ = c.simulate_path(c._q(inp), plan.via + [plan.pre_joints], ROBOT.velocity_limit,
+    qf, rot, clear, _ = c.motion_planner.simulate_path(c._q(inp), plan.via + [plan.pre_joints], ROBOT.velocity_limit,
                                         np.array(target))
     assert np.linalg.norm(rmrc.tcp_pose(c.model, c.data, qf)[0] - pre_w) <= CFG.approach.predict_tolerance_m
     assert clear >= CFG.approach.clearance_m and rot > 0.3            # the light base turns (0.59 rad)
@@ -917,11 +918,11 @@ def test_a_servo_leg_too_fast_at_the_advance_speed_is_planned_slower():
     assert plan.advance_speed == pytest.approx(CFG.approach.slow_leg_fractions[0] * nominal)
     assert plan.predicted_rotation < 0.551 / 2
     limit = ROBOT.velocity_limit
-    qf, _, _, _ = c.simulate_path(c._q(inp), plan.via + [plan.pre_joints], limit)
-    c.leg_failure = ""
-    assert c._servo_line_rotation(qf, target, plan.rotation, limit) is None
-    assert c.leg_failure == LEG_TOO_FAST
-    assert c._servo_line_rotation(qf, target, plan.rotation, limit, plan.advance_speed) is not None
+    qf, _, _, _ = c.motion_planner.simulate_path(c._q(inp), plan.via + [plan.pre_joints], limit)
+    c.motion_planner.leg_failure = ""
+    assert c.motion_planner._servo_line_rotation(qf, target, plan.rotation, limit) is None
+    assert c.motion_planner.leg_failure == LEG_TOO_FAST
+    assert c.motion_planner._servo_line_rotation(qf, target, plan.rotation, limit, plan.advance_speed) is not None
 
 
 def _depth_steps(controller, advance_speed):

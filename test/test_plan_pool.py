@@ -51,7 +51,7 @@ def test_the_workers_plan_what_one_process_plans():
     here = CaptureController(ROBOT, workers(0), HEAVY, reach=REACH)
     pooled = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
     a = here.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
-    pooled.plan_direction = not_here        # (the workers' controllers have their own)
+    pooled.motion_planner.plan_direction = not_here        # (the workers' planners have their own)
     b = pooled.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
     assert a is not None and b is not None
     assert a.label == b.label
@@ -65,14 +65,14 @@ def test_the_workers_plan_what_one_process_plans():
 @needs_two_cores
 def test_a_plan_cancelled_meanwhile_returns_none_and_the_workers_plan_on():
     c = CaptureController(ROBOT, workers(2), HEAVY, reach=REACH)
-    c.plan_direction = not_here
-    timer = threading.Timer(0.3, c.cancel.set)   # a plan takes seconds
+    c.motion_planner.plan_direction = not_here
+    timer = threading.Timer(0.3, c.motion_planner.cancel.set)   # a plan takes seconds
     timer.start()
     try:
         assert c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT) is None
     finally:
         timer.cancel()
-    c.cancel.clear()
+    c.motion_planner.cancel.clear()
     plan = c.make_plan(EXP2_1_TARGET, EXP2_1_INPUT)
     assert plan is not None and plan.label.startswith("[0, 0, 1]")
 

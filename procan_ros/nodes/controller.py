@@ -312,8 +312,8 @@ class ControllerNode(Node):
         """On shutdown: a last zero-rate command (the servo driver then holds)."""
         self.pub_cmd.publish(Float64MultiArray(data=[0.0] * 6))
         self._publish_diagnostics()
-        if self.core.planner is not None:
-            self.core.planner.close()
+        if self.core.background_planner is not None:
+            self.core.background_planner.close()
 
 
 def _is_number(text: str) -> bool:
