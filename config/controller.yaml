@@ -248,9 +248,11 @@ common:
 
   capture:
     position_tolerance_m: 0.012     # |target − TCP| (the world locks within 0.03)
-    velocity_tolerance_m_s: 0.02    # |relative velocity|, low-passed with this time constant:
+    velocity_tolerance_m_s: 0.02    # |relative velocity|, the velocity low-passed with this time constant:
     # from the measured joint rates it spikes to 2-4 cm/s for a cycle every few tenths of a second
-    # at rest (exp5_1), and each spike restarted the dwell
+    # at rest (exp5_1), and each spike restarted the dwell. The vector is filtered, then its norm
+    # taken: the servos' PWM steps make joints step in turn whose TCP motions cancel, and the
+    # filtered norm read 3-6 cm/s where the TCP closed at ~1 cm/s (exp5_1's dwell ~1 s late)
     velocity_filter_s: 0.1
     dwell_s: 0.2
     close_timeout_s: 0.6            # no /tool/captured after closing: open, back to SERVO

@@ -209,7 +209,7 @@ class CaptureController:
         self.plan: Optional[Plan] = None
         self.plan_target: Optional[np.ndarray] = None
         self.d_ref = 0.0
-        self.rel_speed: Optional[float] = None       # SERVO: low-passed TCP-target speed (m/s)
+        self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
         self.scan_index = 0
         self.rescan = False                          # SCAN after a lost track: scan.rescan_* waypoints
@@ -662,7 +662,7 @@ class CaptureController:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
             self.d_ref = self.plan.standoff
             self.pid.reset()
-            self.rel_speed = None
+            self.rel_velocity = None
             return self._servo(inp, q, qd, rot, problem)
         goal = self.plan.via[0] if self.plan.via else self.plan.pre_joints
         rates = self._transit_rates(joints, goal, limit)
@@ -766,16 +766,21 @@ class CaptureController:
         res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
                                  speed_limit=self._speed_limit(inp.captured),
                                  joint_limit=self.robot.joint_limit, mode="full")
+        # the relative velocity low-passed as a vector, then its norm: the servos move the joints
+        # in PWM steps, so the measured rates jump between 0 and a few tenths of a rad/s, and
+        # joints that step in turn while their TCP motions cancel (J1 against J4 in exp5_1's leg)
+        # read 3-6 cm/s at the TCP where it closes on the cube at ~1 cm/s; the filtered norm kept
+        # that bias and held the dwell off ~1 s (whole graph)
         gjm = dyn.generalized_jacobian(self.model, self.data, q, "tcp")
-        rel_speed = float(np.linalg.norm(gjm[:3] @ qd - self.target_velocity))
+        rel_velocity = gjm[:3] @ qd - self.target_velocity
         alpha = min(1.0, dt / cp.velocity_filter_s) if cp.velocity_filter_s > 0 else 1.0
-        self.rel_speed = rel_speed if self.rel_speed is None else \
-            (1 - alpha) * self.rel_speed + alpha * rel_speed
+        self.rel_velocity = rel_velocity if self.rel_velocity is None else \
+            (1 - alpha) * self.rel_velocity + alpha * rel_velocity
         distance = float(np.linalg.norm(aim - tcp))
         info = {"tcp_error_m": distance, "lateral_m": lateral, "depth_m": depth, "axis_error_rad": ang,
                 "d_ref_m": self.d_ref, "clearance_m": clear, "condition": res.condition,
                 "rmrc_status": res.status,
-                "relative_speed_m_s": self.rel_speed}
+                "relative_speed_m_s": float(np.linalg.norm(self.rel_velocity))}
 
         # progress / stall (out of reach, limits)
         if distance < self.best_error - sv.stall_progress_m:

@@ -162,7 +162,7 @@ class ServoSettings:
 class CaptureSettings:
     position_tolerance_m: float
     velocity_tolerance_m_s: float
-    velocity_filter_s: float      # time constant of the low-pass on the relative speed
+    velocity_filter_s: float      # time constant of the low-pass on the relative velocity (a vector)
     dwell_s: float
     close_timeout_s: float
     max_attempts: int

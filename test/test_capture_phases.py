@@ -417,9 +417,22 @@ class SpikyPlant(KinematicPlant):
         return super().step(est)
 
 
-def _time_to_close(cfg):
+class DitheredPlant(KinematicPlant):
+    """The measured joint rates dither about the true ones, as the servos' PWM steps make them:
+    j5 reads 0.3 rad/s more one cycle and 0.3 less the next (~5 cm/s at the TCP each way,
+    nothing on average)."""
+
+    cycles = 0
+
+    def step(self, est="auto"):
+        self.cycles += 1
+        self.qd = self.qd + np.array([0, 0, 0, 0, 0.3 if self.cycles % 2 else -0.3, 0])
+        return super().step(est)
+
+
+def _time_to_close(cfg, plant_class=SpikyPlant):
     c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
-    plant = SpikyPlant(c, STOWED)
+    plant = plant_class(c, STOWED)
     for _ in range(int(20 / DT)):
         out = plant.step()
         if out.phase == "CAPTURE":
@@ -428,11 +441,23 @@ def _time_to_close(cfg):
 
 
 def test_a_one_cycle_spike_of_the_measured_speed_does_not_restart_the_dwell():
-    """capture.velocity_filter_s low-passes the relative speed: with it the tool closes; without
-    it each spike restarts the 0.2 s dwell (8 cycles apart, the dwell is 10) and it never does."""
+    """capture.velocity_filter_s low-passes the relative velocity: with it the tool closes;
+    without it each spike restarts the 0.2 s dwell (8 cycles apart, the dwell is 10) and it never
+    does."""
     assert _time_to_close(CFG) is not None
     unfiltered = replace(CFG, capture=replace(CFG.capture, velocity_filter_s=0.0))
     assert _time_to_close(unfiltered) is None
+
+
+def test_a_zero_mean_dither_of_the_measured_rates_does_not_hold_the_capture_off():
+    """The relative velocity is low-passed as a vector, then its norm taken: a dither of the
+    measured rates that moves the TCP nowhere on average reads ~0.5 cm/s and the tool closes,
+    as without it. (The filtered norm read ~5 cm/s here, above the 2 cm/s tolerance, and the
+    tool never closed; in exp5_1's whole graph it held the dwell off ~1 s.)"""
+    clean = _time_to_close(CFG, KinematicPlant)
+    dithered = _time_to_close(CFG, DitheredPlant)
+    assert clean is not None and dithered is not None
+    assert dithered < clean + 0.5, (dithered, clean)
 
 
 def test_stale_and_nan_estimates_hold_then_scan_never_jump(controller):
