@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Wall time of the APPROACH plan (:meth:`procan_ros.capture_phases.CaptureController.make_plan`)
+"""Wall time of the APPROACH plan (:meth:`procan_ros.motion_planner.MotionPlanner.make_plan`)
 from the whole graph's find poses of exp2_1, exp3, exp5_1 and exp2 (the light base).
 
 The inputs are those of the lock-step graph runs of main c29ddc6 (2026-12-13; exp2: 484b181,

@@ -252,7 +252,8 @@ common:
     # from the measured joint rates it spikes to 2-4 cm/s for a cycle every few tenths of a second
     # at rest (exp5_1), and each spike restarted the dwell. The vector is filtered, then its norm
     # taken: the servos' PWM steps make joints step in turn whose TCP motions cancel, and the
-    # filtered norm read 3-6 cm/s where the TCP closed at ~1 cm/s (exp5_1's dwell ~1 s late)
+    # filtered norm read 3-6 cm/s where the TCP closed at ~1 cm/s (exp5_1's dwell ~1 s late). (So
+    # a TCP oscillating faster than ~0.1 s passes too; the 12 mm tolerance and the dwell bound it.)
     velocity_filter_s: 0.1
     dwell_s: 0.2
     close_timeout_s: 0.6            # no /tool/captured after closing: open, back to SERVO

@@ -15,7 +15,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   attitude (``scan.reposition_look_s``), and the plan again; a second failure → ABORT.
 * **APPROACH** — deliberative: the plan of :meth:`procan_ros.motion_planner.MotionPlanner.make_plan`
   (an approach direction, its pre-capture and capture poses by IK, a joint path predicted
-  free-floating; the least predicted base rotation), made inline or in a background thread.
+  free-floating; the best score of duration and predicted base rotation), made inline or in a
+  background thread.
   The arm follows the path in joint space (the 6-D GJM is near-singular at the folded start
   poses); a target that moves is re-planned.
 * **SERVO** — reactive: PID (lateral, vertical, depth axes of the approach direction) on the fused

@@ -83,9 +83,10 @@ class MotionPlanner:
     """Plans for one robot (``robot``: :func:`procan_ros.robot_config.load_robot_config`) on a base
     of ``base_mass`` kg under ``config`` (:func:`procan_ros.controller_config.load_controller_config`):
     :meth:`make_plan` (the approach), :meth:`plan_retract`, and the free-floating predictions
-    they share (:meth:`simulate_path`). ``model``: the robot's Pinocchio model on that base
-    (built here when None); the planner keeps its own data. Not thread-safe: a planning thread
-    uses its own :meth:`twin`."""
+    they share (:meth:`simulate_path`). ``model``: the robot's Pinocchio model on that base,
+    ``dynamics.build_model(base_mass)`` (built here when None; the worker processes of
+    :mod:`procan_ros.plan_pool` build that one from the base mass); the planner keeps its own
+    data. Not thread-safe: a planning thread uses its own :meth:`twin`."""
 
     def __init__(self, robot: RobotConfig, config: ControllerConfig, base_mass: float,
                  model: Optional[pin.Model] = None):
@@ -161,7 +162,8 @@ class MotionPlanner:
     def clearance(self, q, target_world, target_axes=None) -> float:
         """Least distance (m) from the robot's collision geometry (links, camera housing, cage
         panels: :class:`procan_ros.cube_clearance.CubeClearance`) to the target cube (centre
-        ``target_world``, faces along ``target_axes``, default :attr:`target_axes`) at
+        ``target_world``, faces along ``target_axes``; default :attr:`target_axes`, the last
+        plan's) at
         configuration ``q`` (13,); negative when they overlap."""
         return self.cube_clearance(q, target_world, self.target_axes if target_axes is None else target_axes)
 
@@ -175,7 +177,8 @@ class MotionPlanner:
         the world axes (rad), least clearance to ``target_world`` (m), duration (s)).
         ``payload``: with the CubeSat held at the TCP (:func:`payload_model`);
         ``held_clearance``: the clearance is the held cube's (:meth:`held_clearance`);
-        ``target_axes``: the target cube's face axes (default :attr:`target_axes`)."""
+        ``target_axes``: the target cube's face axes (default :attr:`target_axes`, the last
+        plan's)."""
         dt = dt or self.cfg.approach.predict_step_s
         frac = self.cfg.approach.speed_fraction if speed_fraction is None else speed_fraction
         caps = frac * np.asarray(speed_limit, dtype=float)
@@ -225,15 +228,17 @@ class MotionPlanner:
         the pre-capture pose (TCP ``standoff_m``, else a fallback standoff, before the target on the
         approach line, cage square to the cube's faces) and the capture pose; each joint path option is predicted
         free-floating (:meth:`simulate_path`) and its end re-solved for the predicted base pose;
-        paths that bring the tool within ``clearance_m`` of the target centre are rejected; the
-        score is the duration + ``rotation_cost`` × the predicted max base rotation until the capture.
+        paths that bring the robot's collision geometry within ``clearance_m`` of the cube are
+        rejected (and the others of the module doc); the score is the duration +
+        ``rotation_cost`` × the predicted max base rotation until the capture. None when no
+        candidate is feasible, or once :attr:`cancel` is set.
 
         ``target_world``: the target centre (m, world); ``target_axes``: the cube's face axes
         (columns, world; kept in :attr:`target_axes` for the plan's clearances); ``q0``: the
         configuration (13,: base pose in world, joints rad); ``joints``: the measured joints
         (rad) the paths start from; ``limit``: the joints' speed limits (rad/s, ω or ω40). The
         rejection counts by reason are left in :attr:`plan_rejections`."""
-        self.target_axes = np.asarray(target_axes, dtype=float)
+        self.target_axes = np.array(target_axes, dtype=float)
         ap = self.cfg.approach
         base_p, base_q = q0[:3], q0[3:7]
         seeds = [joints] + [np.asarray(sd) for sd in ap.ik_seeds]
@@ -522,15 +527,7 @@ class MotionPlanner:
         return rmrc.condition_number(jac, 3, self.cfg.rmrc.condition_length_m) <= \
             self.cfg.rmrc.condition_stop - self.cfg.approach.min_condition_margin
 
-    def predicted_rotation(self, start, goal) -> float:
-        """Predicted max base rotation (rad) along the straight joint line start → goal from rest
-        at the identity attitude."""
-        _, rot, _, _ = self.simulate_path(dyn.configuration(joints=start), [np.asarray(goal)],
-                                          self.robot.velocity_limit)
-        return rot
-
-    # ------------------------------------------------------------------ the cycle
-
+    # ------------------------------------------------------------------ the retraction
     def plan_retract(self, q, pose) -> Tuple[List[np.ndarray], np.ndarray]:
         """(joint waypoints before the goal, goal) (rad) of the retraction from ``q`` (13,) to
         ``pose`` (rad, ``retract.pose``'s joints): for

@@ -20,7 +20,7 @@ from procan_ros import rmrc
 from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, TargetEstimate,
                                        approach_axes, estimate_problem)
 from procan_ros.controller_config import load_controller_config
-from procan_ros.motion_planner import LEG_TOO_FAST, Plan
+from procan_ros.motion_planner import LEG_TOO_FAST, BackgroundPlanner, MotionPlanner, Plan
 from procan_ros.reach_bound import ReachBound
 from procan_ros.robot_config import load_robot_config
 
@@ -615,6 +615,30 @@ def test_background_planning_holds_then_takes_the_same_plan():
         assert future.cancelled() or future.result()[0] is None
     finally:
         background.background_planner.close()
+
+
+def test_the_background_planner_plans_with_the_arguments_it_is_given():
+    """BackgroundPlanner.poll hands make_plan its arguments (copied, in order): with the cube's
+    faces turned 20° about z the background plan is the inline one, rejections included, and
+    its cage is squared to the turned faces (not to the world axes)."""
+    planner = MotionPlanner(ROBOT, CFG, HEAVY)
+    axes = pin.exp3(np.array([0.0, 0.0, np.radians(20.0)]))
+    q0 = dyn.configuration(joints=STOWED)
+    args = (TARGET, axes, q0, STOWED, ROBOT.velocity_limit)
+    ref = planner.make_plan(*args)
+    ref_rejections = dict(planner.plan_rejections)
+    square = planner.make_plan(TARGET, np.eye(3), q0, STOWED, ROBOT.velocity_limit)
+    background = BackgroundPlanner(planner)
+    try:
+        assert background.poll("key", *args) == (False, None)
+        background.future.result(timeout=120)
+        ready, plan = background.poll("key", *args)
+    finally:
+        background.close()
+    assert ready and plan is not None and ref is not None
+    assert plan.label == ref.label and np.array_equal(plan.pre_joints, ref.pre_joints)
+    assert background.rejections == ref_rejections and sum(ref_rejections.values()) > 0
+    assert not np.allclose(plan.rotation, square.rotation, atol=1e-3)
 
 
 def test_a_larger_tilt_only_when_no_direction_is_feasible(controller):
