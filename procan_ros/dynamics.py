@@ -177,6 +177,28 @@ def base_blocks(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.nda
     return _symmetric(upper[:BASE, :BASE]), upper[:BASE, BASE:].copy()
 
 
+def base_rate_maps(model: pin.Model, data: pin.Data, joints) -> np.ndarray:
+    """−H_b⁻¹ H_bm (n × 6 × n_joints) at each row of ``joints`` (n × 6, rad): the zero-momentum
+    base twist (``base_link`` axes: v0 m/s, w0 rad/s) per joint rate, as
+    :func:`procan_ros.rmrc.base_rate_map` gives it at each configuration, to the bit, in one
+    batched solve. The base's pose does not enter: a free-flyer's joint-space inertia depends on
+    the joints only (Pinocchio's CRBA works in local frames; checked to the bit)."""
+    rows = np.asarray(joints, dtype=float).reshape(-1, N_JOINTS)
+    if not np.isfinite(rows).all():
+        raise ModelError("joints contain NaN or inf")
+    q = configuration()
+    h_b = np.empty((len(rows), BASE, BASE))
+    h_bm = np.empty((len(rows), BASE, N_JOINTS))
+    for k, row in enumerate(rows):
+        q[-N_JOINTS:] = row
+        upper = pin.crba(model, data, q)
+        h_b[k] = upper[:BASE, :BASE]
+        h_bm[k] = upper[:BASE, BASE:]
+    lower = _lower_indices(BASE)
+    h_b[:, lower[0], lower[1]] = h_b[:, lower[1], lower[0]]   # CRBA fills the upper triangle
+    return -np.linalg.solve(h_b, h_bm)
+
+
 def momentum_blocks(model: pin.Model, data: pin.Data, q) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(H_b 6×6, H_bm 6×n, H_m n×n): base, coupling and arm blocks of the mass matrix."""
     m = mass_matrix(model, data, q)

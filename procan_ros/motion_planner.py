@@ -183,7 +183,7 @@ class MotionPlanner:
         frac = self.cfg.approach.speed_fraction if speed_fraction is None else speed_fraction
         caps = frac * np.asarray(speed_limit, dtype=float)
         model, data = (self.payload_model, self.payload_data) if payload else (self.model, self.data)
-        q = np.asarray(q0, dtype=float).copy()
+        q = dyn.check_q(model, np.asarray(q0, dtype=float).copy())
         rot_max = rmrc.base_rotation_angle(q)
         checked = held_clearance or target_world is not None
 
@@ -192,13 +192,28 @@ class MotionPlanner:
         clear = clearance(q) if checked else float("inf")
         duration = 0.0
         for wp in waypoints:
+            # the line's steps (joints, rates, length) need nothing of the base: they are laid out
+            # first, and the zero-momentum reaction at all of them solved at once
+            # (dynamics.base_rate_maps); then the base is integrated step by step, as
+            # rmrc.free_floating_step does (the same arithmetic: the same q to the bit)
+            wp = np.asarray(wp, dtype=float)
+            joints = q[7:].copy()
+            rows, rates_seq, steps = [], [], []
             for _ in range(400):
-                diff = np.asarray(wp) - q[7:]
+                diff = wp - joints
                 t_left = float(np.max(np.abs(diff) / caps))
                 if t_left < 1e-4:
                     break
                 step = min(dt, t_left)
-                q = rmrc.free_floating_step(model, data, q, diff / t_left, step)
+                rates = diff / t_left
+                rows.append(joints)
+                rates_seq.append(rates)
+                steps.append(step)
+                joints = joints + rates * step      # what pin.integrate does to a revolute joint
+            if not rows:
+                continue
+            for b_map, rates, step in zip(dyn.base_rate_maps(model, data, rows), rates_seq, steps):
+                q = pin.integrate(model, q, np.concatenate([b_map @ rates, rates]) * step)
                 duration += step
                 rot_max = max(rot_max, rmrc.base_rotation_angle(q))
                 if checked:

@@ -69,6 +69,26 @@ def test_gjm_differs_from_fixed_base_for_a_light_base():
     assert np.abs(j_star - j_m).max() > 0.05
 
 
+@pytest.mark.parametrize("preset", ["light", "heavy"])
+def test_base_rate_maps_are_the_per_configuration_maps_to_the_bit(preset):
+    """dynamics.base_rate_maps (one batched solve, the base pose left out) gives at each joint
+    configuration what rmrc.base_rate_map gives at that configuration with any base pose."""
+    import pinocchio as pin
+    from procan_ros import rmrc
+    model = dyn.build_model(PRESETS[preset])
+    data = model.createData()
+    rng = np.random.default_rng(3)
+    joints = rng.uniform(-np.pi, np.pi, (25, 6))
+    maps = dyn.base_rate_maps(model, data, joints)
+    assert maps.shape == (25, 6, 6)
+    for row, b_map in zip(joints, maps):
+        turned = pin.Quaternion(pin.exp3(rng.normal(0.0, 0.7, 3))).coeffs()
+        q = dyn.configuration(rng.normal(0.0, 0.1, 3), turned, row)
+        assert np.array_equal(b_map, rmrc.base_rate_map(model, data, q))
+    with pytest.raises(dyn.ModelError, match="NaN"):
+        dyn.base_rate_maps(model, data, [[0.0, np.nan, 0.0, 0.0, 0.0, 0.0]])
+
+
 def test_free_flying_inertia_is_symmetric_positive_and_below_fixed_base():
     model = dyn.build_model(CFG.base_mass("light"))
     data = model.createData()
