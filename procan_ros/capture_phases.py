@@ -61,7 +61,6 @@ import pinocchio as pin
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
 from procan_ros.controller_config import ControllerConfig
-from procan_ros.cube_clearance import CubeClearance
 from procan_ros.motion_planner import BackgroundPlanner, MotionPlanner, Plan
 from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
@@ -185,7 +184,6 @@ class CaptureController:
                                           base_mass)
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
         self.reposition_pose = robot.pose(config.scan.reposition_pose) if config.scan.reposition_pose else None
-        self.cube_clearance = CubeClearance(self.model, robot.cubesat_edge)
         # the approach plan, the retraction and the free-floating predictions
         self.motion_planner = MotionPlanner(robot, config, base_mass, self.model)
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
@@ -383,11 +381,10 @@ class CaptureController:
         return ready, plan
 
     def clearance(self, q, target_world) -> float:
-        """Least distance (m) from the robot's collision geometry (links, camera housing, cage
-        panels: :class:`procan_ros.cube_clearance.CubeClearance`) to the target cube (centre
-        ``target_world``, faces along :attr:`target_axes`) at configuration ``q`` (13,);
-        negative when they overlap."""
-        return self.cube_clearance(q, target_world, self.target_axes)
+        """:meth:`procan_ros.motion_planner.MotionPlanner.clearance` (m) to the cube at
+        ``target_world`` with its faces along :attr:`target_axes` (the cycle's thread is the
+        inline planner's)."""
+        return self.motion_planner.clearance(q, target_world, self.target_axes)
 
     # ------------------------------------------------------------------ the cycle
     def step(self, inp: ControlInput) -> ControlOutput:
