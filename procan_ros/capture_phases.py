@@ -231,7 +231,7 @@ class CaptureController:
         self.retract_via: Optional[List[np.ndarray]] = None
         self.retract_goal: Optional[np.ndarray] = None
         self.plan_rejections: Dict[str, int] = {}    # the last plan's, by reason
-        if getattr(self, "background_planner", None) is not None:
+        if self.background_planner is not None:
             self.background_planner.discard()
         # the cube's face axes (columns, world): the world axes unless the estimate has an orientation
         self.target_axes = np.eye(3)
