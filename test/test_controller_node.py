@@ -148,3 +148,82 @@ def test_a_cycles_estimate_is_set_by_the_stamps_not_by_arrival_order():
     stamped.add_estimate(image_fused)
     stamped.add_status(_status("TRACKING", image_stamp=0.08))
     assert stamped.at(0.11) == (image_fused, True)
+
+
+def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_environment):
+    """Lock-step start-up re-offers a state until the loop closes. The controller sends the
+    state's command again only when the state is still offered command_repeat_after_s after the
+    command, or after the /servo/pulse_us that answered it (the answer did not reach the world):
+    an answered command sent again is integrated as one more period by the servo driver
+    (fixed_period). A driver whose first state had come 1.8 s late had applied the first command
+    when the old repeat, 2 s after the command, came: the run was a period ahead (exp3 parted at
+    0.08 s, 2026-12-20)."""
+    repeat_after = 1.0
+    proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.controller", "--ros-args",
+                             "-p", f"command_repeat_after_s:={repeat_after}"], env=ros_environment,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("controller_probe", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    commands = []
+    node.create_subscription(Float64MultiArray, "/controller/commands", lambda m: commands.append(list(m.data)), RELIABLE)
+    pub_js = node.create_publisher(JointState, "/joint_states", RELIABLE)
+    pub_od = node.create_publisher(Odometry, "/base/odom", RELIABLE)
+    pub_pulse = node.create_publisher(Float64MultiArray, "/servo/pulse_us", RELIABLE)
+    stowed = load_robot_config().pose("stowed")
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+
+    def offer(t):
+        stamp = stamp_from_seconds(t)
+        od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
+        od.pose.pose.orientation.w = 1.0
+        pub_js.publish(JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
+                                  position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6))
+        pub_od.publish(od)
+
+    def offer_until_commanded(t, n):
+        end = time.monotonic() + 60
+        while len(commands) < n and time.monotonic() < end:
+            offer(t)        # again each second until its command comes (the first may be lost)
+            end_wait = time.monotonic() + 1.0
+            while len(commands) < n and time.monotonic() < end_wait:
+                ex.spin_once(timeout_sec=0.01)
+        assert len(commands) >= n, f"no command for the state at {t} s"
+
+    def offer_again(t, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            offer(t)
+            spin(0.2)
+
+    try:
+        deadline = time.monotonic() + 60
+        while any(p.get_subscription_count() == 0 for p in (pub_js, pub_od, pub_pulse)) \
+                and time.monotonic() < deadline:
+            spin(0.1)
+        offer_until_commanded(0.0, 1)
+        spin(0.6 * repeat_after)
+        first = len(commands)
+        pub_pulse.publish(Float64MultiArray(data=[1500.0] * 8))   # the servo driver's answer
+        spin(0.2)
+        offer_again(0.0, 0.6 * repeat_after)   # over repeat_after since the command, not the answer
+        after_answer = len(commands)
+        offer_again(0.0, 1.5 * repeat_after)   # still offered: the answer was lost to the world
+        after_lost_answer = len(commands)
+        offer_until_commanded(0.02, after_lost_answer + 1)
+        second = len(commands)
+        offer_again(0.02, 2.0 * repeat_after)  # never answered: the command was lost
+        assert proc.poll() is None, "controller died"
+    finally:
+        out = stop_node(proc, ex, node, ctx, timeout=30)
+    assert proc.returncode == 0, out
+    assert after_answer == first, f"{after_answer - first} commands sent again after the answer"
+    assert after_lost_answer > after_answer, "a state offered on after the answer: no command again"
+    assert len(commands) > second, "an unanswered command was not sent again"
+    assert all(c == commands[second - 1] for c in commands[second:])

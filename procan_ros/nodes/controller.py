@@ -3,7 +3,8 @@
 Subscribes ``/joint_states`` and ``/base/odom`` (one control cycle per world period: the step runs
 when both of a stamp have arrived), ``/target/estimate`` (PoseWithCovarianceStamped in
 ``base_link``, from ``range_fusion``), ``/target/status`` (DiagnosticStatus: TRACKING / LOST /
-NO_TRACK / HELD), ``/tool/captured``. Publishes ``/controller/commands`` (Float64MultiArray, j1..j6 rad/s,
+NO_TRACK / HELD), ``/tool/captured``, ``/servo/pulse_us`` (only to know that a command was
+answered). Publishes ``/controller/commands`` (Float64MultiArray, j1..j6 rad/s,
 one per cycle — lock-step runs rely on it), ``/tool/command`` (Bool, on change),
 ``/controller/phase`` (String, transient-local, on change) and ``/diagnostics`` (status
 ``controller``: phase, reason, the reach bound of the scenario and the target's margin).
@@ -14,7 +15,11 @@ the plan and runs stay deterministic. ``estimate_min_age_s`` (0: the latest esti
 lock-step runs: 1.5 control periods) has a cycle take its estimate and track flag by their stamps
 (:class:`PerceptionInputs`), whatever order range_fusion's messages and the world's next state
 arrive in. A state offered again (lock-step start-up) is not stepped twice; its command is sent
-again only if it may have been lost (no subscriber at all when it went out, or 2 s without an answer).
+again only when it or its answer may have been lost: no subscriber at all when it went out, or
+the state still offered ``command_repeat_after_s`` after the command or, once a
+``/servo/pulse_us`` came, after that answer (the world did not get it). A servo driver slow to
+start had applied the first command when a repeat 2 s after it came, and integrated the repeat as
+one more period.
 
 Never reads ``/target/ground_truth``. An estimate with NaN values or a non-``base_link`` frame
 is dropped and counted (the core then holds or scans; it also ignores stale estimates).
@@ -44,7 +49,6 @@ from procan_ros.robot_config import JOINT_NAMES, ConfigError, load_robot_config
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-REPEAT_AFTER_S = 2.0   # wall s: a state offered again this long after its command went out gets it again
 
 
 def estimate_from_message(msg: PoseWithCovarianceStamped, orientation_max_std_rad: float) -> Optional[TargetEstimate]:
@@ -156,6 +160,10 @@ class ControllerNode(Node):
         self.perception = PerceptionInputs(min_age)
         self.diag_period = positive("diagnostics_period_s", declare(
             self, "diagnostics_period_s", 1.0, "period of /diagnostics (s, wall)"))
+        self.repeat_after = positive("command_repeat_after_s", declare(
+            self, "command_repeat_after_s", 5.0,
+            "a state still offered this long (s, wall) after its command went out, or after the "
+            "/servo/pulse_us that answered it, gets the command again (it or the answer was lost)"))
         robot = load_robot_config()
         try:
             cfg = load_controller_config(config_file or None, preset=preset or None)
@@ -180,6 +188,7 @@ class ControllerNode(Node):
         self.last_out = None
         self.command_unmatched = False    # no subscriber when the last command went out
         self.command_sent = 0.0           # when it went out (wall, monotonic s)
+        self.answered_at: Optional[float] = None   # when a /servo/pulse_us came after it (monotonic s)
         self.events_logged = 0
         self.step_ms = []
         self._last_warn = {}
@@ -192,6 +201,8 @@ class ControllerNode(Node):
         self.create_subscription(PoseWithCovarianceStamped, "/target/estimate", self._on_estimate, RELIABLE)
         self.create_subscription(DiagnosticStatus, "/target/status", self._on_status, LATCHED)
         self.create_subscription(Bool, "/tool/captured", self._on_captured, LATCHED)
+        # the servo driver's answer before a state offered again (both ready: this one first)
+        self.create_subscription(Float64MultiArray, "/servo/pulse_us", self._on_pulses, RELIABLE)
         self.create_subscription(JointState, "/joint_states", self._on_joints, RELIABLE)
         self.create_subscription(Odometry, "/base/odom", self._on_odom, RELIABLE)
         self.create_timer(self.diag_period, self._publish_diagnostics,
@@ -220,6 +231,10 @@ class ControllerNode(Node):
     def _on_captured(self, msg: Bool) -> None:
         self.captured = bool(msg.data)
 
+    def _on_pulses(self, msg: Float64MultiArray) -> None:
+        if self.answered_at is None:
+            self.answered_at = time.monotonic()
+
     def _on_joints(self, msg: JointState) -> None:
         if list(msg.name) != list(JOINT_NAMES) or len(msg.position) != 6 or len(msg.velocity) != 6 \
                 or not all(math.isfinite(x) for x in list(msg.position) + list(msg.velocity)):
@@ -242,12 +257,18 @@ class ControllerNode(Node):
             return
         if t == self.last_step_stamp:
             # the same state offered again (lock-step start-up): do not step the state machine
-            # twice; repeat the command only if nothing had matched when it went out (the recorder
-            # counts too), or if the loop has not closed for REPEAT_AFTER_S (it was lost). A repeat that
-            # arrives is integrated as one more period (fixed_period), which put a run's servos a
-            # period ahead, or not, from run to run
-            if self.last_out is not None and (self.command_unmatched or
-                                              time.monotonic() - self.command_sent > REPEAT_AFTER_S):
+            # twice; repeat the command only if nothing had matched when it went out (the
+            # recorder counts too) and no answer came, or the state is still offered
+            # command_repeat_after_s after the command or after its answer (the command or the
+            # answer was lost: without the repeat the loop would never close). A repeat that
+            # arrives is integrated as one more period (fixed_period), which puts the run's servos
+            # a period ahead: a servo driver that took 1.8 s to take its first state (a loaded
+            # machine) had applied the first command when the repeat came, 2 s after the command
+            # (exp3 parted at 0.08 s); the answer restarts the wait
+            since = self.command_sent if self.answered_at is None else self.answered_at
+            if self.last_out is not None and (
+                    (self.command_unmatched and self.answered_at is None)
+                    or time.monotonic() - since > self.repeat_after):
                 self._publish_command(self.last_out.rates)
             return
         self.last_step_stamp = t
@@ -277,6 +298,7 @@ class ControllerNode(Node):
     def _publish_command(self, rates) -> None:
         self.command_unmatched = self.pub_cmd.get_subscription_count() == 0
         self.command_sent = time.monotonic()
+        self.answered_at = None
         self.pub_cmd.publish(Float64MultiArray(data=[float(r) for r in rates]))
 
     def _set_phase(self, phase: str, reason: str, t: float = 0.0) -> None:

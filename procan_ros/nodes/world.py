@@ -119,7 +119,7 @@ class WorldNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, "/camera/camera_info", qos_profile_sensor_data)
         self.pub_range = self.create_publisher(Range, "/laser/range", qos_profile_sensor_data)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE)
-        self.create_subscription(Float64MultiArray, "/servo/pulse_us", self._on_pulses, RELIABLE)
+        self.sub_pulses = self.create_subscription(Float64MultiArray, "/servo/pulse_us", self._on_pulses, RELIABLE)
         self.create_subscription(Bool, "/tool/command", self._on_tool, RELIABLE)
         if self.lockstep_perception:
             self.create_subscription(DiagnosticStatus, "/target/status", self._on_perception_ack, LATCHED_STATUS)
@@ -292,8 +292,12 @@ class WorldNode(Node):
         if self.pub_joints.get_subscription_count() < self.min_subscribers \
                 or self.pub_image.get_subscription_count() < self.min_image_subscribers:
             return False
-        if self.lockstep and self.count_publishers("/servo/pulse_us") < 1:
-            return False     # lock-step: a first pulse message sent before the match would be lost
+        if self.lockstep and (self.count_publishers("/servo/pulse_us") < 1
+                              or self.sub_pulses.get_publisher_count() < 1):
+            # lock-step: a first pulse message sent before the match would be lost (discovered
+            # is not matched: in one suite run the world never had the first answer, which the
+            # controller and the recorder had)
+            return False
         outputs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_truth, self.pub_captured,
                    self.pub_image, self.pub_info, self.pub_range, self.pub_diag)
         return not self.wait_all_topics or all(p.get_subscription_count() > 0 for p in outputs)
