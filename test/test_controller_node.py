@@ -23,6 +23,22 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def _probe():
+    """(context, node, executor) of the test's own probe node."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("controller_probe", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    return ctx, node, ex
+
+
+def _spin(ex, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+
+
 def test_bad_preset_is_named(ros_environment):
     out = subprocess.run([sys.executable, "-m", "procan_ros.nodes.controller", "--ros-args", "-p", "preset:=fast"],
                          env=ros_environment, capture_output=True, text=True, timeout=60)
@@ -32,11 +48,7 @@ def test_bad_preset_is_named(ros_environment):
 def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment):
     proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.controller"], env=ros_environment,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("controller_probe", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    ctx, node, ex = _probe()
     commands, phases, counts = [], [], {}
     node.create_subscription(Float64MultiArray, "/controller/commands", lambda m: commands.append(list(m.data)), RELIABLE)
     node.create_subscription(String, "/controller/phase", lambda m: phases.append(m.data), LATCHED)
@@ -54,9 +66,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
     stowed = load_robot_config().pose("stowed")
 
     def spin(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
+        _spin(ex, seconds)
 
     try:
         deadline = time.monotonic() + 60
@@ -162,11 +172,7 @@ def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_e
     proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.controller", "--ros-args",
                              "-p", f"command_repeat_after_s:={repeat_after}"], env=ros_environment,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("controller_probe", context=ctx)
-    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+    ctx, node, ex = _probe()
     commands = []
     node.create_subscription(Float64MultiArray, "/controller/commands", lambda m: commands.append(list(m.data)), RELIABLE)
     pub_js = node.create_publisher(JointState, "/joint_states", RELIABLE)
@@ -175,9 +181,7 @@ def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_e
     stowed = load_robot_config().pose("stowed")
 
     def spin(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
+        _spin(ex, seconds)
 
     def offer(t):
         stamp = stamp_from_seconds(t)
