@@ -257,14 +257,9 @@ class ControllerNode(Node):
             return
         if t == self.last_step_stamp:
             # the same state offered again (lock-step start-up): do not step the state machine
-            # twice; repeat the command only if nothing had matched when it went out (the
-            # recorder counts too) and no answer came, or the state is still offered
-            # command_repeat_after_s after the command or after its answer (the command or the
-            # answer was lost: without the repeat the loop would never close). A repeat that
-            # arrives is integrated as one more period (fixed_period), which puts the run's servos
-            # a period ahead: a servo driver that took 1.8 s to take its first state (a loaded
-            # machine) had applied the first command when the repeat came, 2 s after the command
-            # (exp3 parted at 0.08 s); the answer restarts the wait
+            # twice; repeat the command only when it or its answer may have been lost (module
+            # doc): a repeat that arrives is integrated as one more period (fixed_period), so the
+            # answer restarts the wait
             since = self.command_sent if self.answered_at is None else self.answered_at
             if self.last_out is not None and (
                     (self.command_unmatched and self.answered_at is None)

@@ -292,10 +292,9 @@ class WorldNode(Node):
         if self.pub_joints.get_subscription_count() < self.min_subscribers \
                 or self.pub_image.get_subscription_count() < self.min_image_subscribers:
             return False
-        if self.lockstep and (self.count_publishers("/servo/pulse_us") < 1
-                              or self.sub_pulses.get_publisher_count() < 1):
-            # lock-step: a first pulse message sent before the match would be lost (discovered
-            # is not matched: in one suite run the world never had the first answer, which the
+        if self.lockstep and self.sub_pulses.get_publisher_count() < 1:
+            # lock-step: a first pulse message sent before the match would be lost (matched, not
+            # only discovered: in one suite run the world never had the first answer, which the
             # controller and the recorder had)
             return False
         outputs = (self.pub_clock, self.pub_joints, self.pub_odom, self.pub_truth, self.pub_captured,
