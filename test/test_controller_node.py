@@ -1,6 +1,7 @@
 """The ``controller`` node on topics: one command per control cycle (cycles fed lock-step style,
 as the world does in lock-step runs: planning may block a cycle for seconds), phases on a
 latched topic, bad estimates dropped and counted, bad parameters named at start-up."""
+import functools
 import subprocess
 import sys
 import time
@@ -39,6 +40,17 @@ def _spin(ex, seconds):
         ex.spin_once(timeout_sec=0.01)
 
 
+def _state(t, joints):
+    """(/joint_states, /base/odom) of the world's state at ``t`` (s): ``joints`` (rad) at rest,
+    the base at the world origin."""
+    stamp = stamp_from_seconds(t)
+    js = JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
+                    position=list(joints), velocity=[0.0] * 6, effort=[0.0] * 6)
+    od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
+    od.pose.pose.orientation.w = 1.0
+    return js, od
+
+
 def test_bad_preset_is_named(ros_environment):
     out = subprocess.run([sys.executable, "-m", "procan_ros.nodes.controller", "--ros-args", "-p", "preset:=fast"],
                          env=ros_environment, capture_output=True, text=True, timeout=60)
@@ -65,8 +77,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
     pub_status = node.create_publisher(DiagnosticStatus, "/target/status", LATCHED)
     stowed = load_robot_config().pose("stowed")
 
-    def spin(seconds):
-        _spin(ex, seconds)
+    spin = functools.partial(_spin, ex)
 
     try:
         deadline = time.monotonic() + 60
@@ -77,10 +88,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
         n = 25
         for k in range(n):
             stamp = stamp_from_seconds(0.02 * k)
-            js = JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
-                            position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6)
-            od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
-            od.pose.pose.orientation.w = 1.0
+            js, od = _state(0.02 * k, stowed.tolist())
             pub_js.publish(js)
             pub_od.publish(od)
             est = PoseWithCovarianceStamped(header=Header(stamp=stamp, frame_id="base_link"))
@@ -180,15 +188,11 @@ def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_e
     pub_pulse = node.create_publisher(Float64MultiArray, "/servo/pulse_us", RELIABLE)
     stowed = load_robot_config().pose("stowed")
 
-    def spin(seconds):
-        _spin(ex, seconds)
+    spin = functools.partial(_spin, ex)
 
     def offer(t):
-        stamp = stamp_from_seconds(t)
-        od = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id="base_link")
-        od.pose.pose.orientation.w = 1.0
-        pub_js.publish(JointState(header=Header(stamp=stamp), name=list(JOINT_NAMES),
-                                  position=stowed.tolist(), velocity=[0.0] * 6, effort=[0.0] * 6))
+        js, od = _state(t, stowed.tolist())
+        pub_js.publish(js)
         pub_od.publish(od)
 
     def offer_until_commanded(t, n):
