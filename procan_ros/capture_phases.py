@@ -206,7 +206,8 @@ class CaptureController:
         self.fix_var = 0.0                           # m², the fix's largest variance
         self.jump_since: Optional[float] = None      # since when estimates disagree with the fix
         self.plan: Optional[Plan] = None
-        self.plan_target: Optional[np.ndarray] = None
+        self.plan_target: Optional[np.ndarray] = None    # the target last planned (or re-planned) for
+        self.plan_origin: Optional[np.ndarray] = None    # the target the plan being followed was made for
         self.d_ref = 0.0
         self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
@@ -240,6 +241,7 @@ class CaptureController:
         if phase != self.phase:
             self.events.append((now, phase.value, reason))
         self.phase, self.phase_since, self.reason = phase, now, reason
+        self.dwell_since = None
         self.best_error, self.best_time = float("inf"), now
 
     # ------------------------------------------------------------------ helpers
@@ -371,11 +373,16 @@ class CaptureController:
     def _plan(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[bool, Optional[Plan]]:
         """(ready, plan) for ``target_world``: inline, :meth:`make_plan` now; with a background
         planner, (False, None) while the worker plans (the caller holds), then its result. A
-        result is for the phase it was asked in: one asked before a phase change is dropped."""
-        if self.background_planner is None:
-            return True, self.make_plan(target_world, inp)
-        ready, plan = self.background_planner.poll((self.phase, self.phase_since), target_world,
-                                                   self.target_axes, *self._plan_inputs(inp))
+        result is for the phase it was asked in: one asked before a phase change is dropped. A
+        planner that raises gives no plan, the error as its rejection (the run aborts with it)."""
+        try:
+            if self.background_planner is None:
+                return True, self.make_plan(target_world, inp)
+            ready, plan = self.background_planner.poll((self.phase, self.phase_since), target_world,
+                                                       self.target_axes, *self._plan_inputs(inp))
+        except Exception as exc:    # noqa: BLE001 - a planner bug ends the run with its reason, not the node
+            self.plan_rejections = {f"planner error ({type(exc).__name__}: {exc})": 1}
+            return True, None
         if ready:
             self.plan_rejections = self.background_planner.rejections
         return ready, plan
@@ -389,6 +396,12 @@ class CaptureController:
     # ------------------------------------------------------------------ the cycle
     def step(self, inp: ControlInput) -> ControlOutput:
         now = float(inp.time)
+        if self.last_time is not None and now < self.last_time - 1e-9:
+            # the clock went back (a bag replayed in a loop, a world restarted): every stamp and
+            # timer of the run so far is ahead of it, so start over from SCAN
+            back = self.last_time - now
+            self.reset()
+            self.events.append((now, self.phase.value, f"time went back {back:.2f} s: restarted"))
         if self.phase_since is None:
             self.phase_since = now
             self.best_time = now
@@ -454,13 +467,16 @@ class CaptureController:
                     return self._reposition(inp, q)
                 self._enter(Phase.ABORT, now, f"no feasible approach for any direction ({why})")
                 return np.zeros(N_JOINTS), {}
-            self.plan, self.plan_target = plan, target.copy()
+            self.plan, self.plan_target, self.plan_origin = plan, target.copy(), target.copy()
             note = "" if margin >= self.cfg.abort.reach_margin_m else \
                 f"; target {-margin:.3f} m outside the reach bound: going to the bound"
             self._enter(Phase.APPROACH, now, f"target found; approach along {plan.label}, predicted base "
                                              f"rotation {plan.predicted_rotation:.3f} rad{note}")
             return self._approach(inp, q, qd, rot, None)
         self.settle_since = None
+        if self.background_planner is not None:
+            # the arm moves again (sweep, back-off): a plan asked from where it was is not for here
+            self.background_planner.discard()
         if now - self.phase_since > sc.timeout_s:
             self._enter(Phase.ABORT, now, f"scan timeout: no target found in {sc.timeout_s:g} s")
             return np.zeros(N_JOINTS), {}
@@ -635,13 +651,17 @@ class CaptureController:
             if not ready:
                 self.reason = f"re-planning for a {shift * 100:.1f} cm shift (holding)"
                 return np.zeros(N_JOINTS), {}
-            if plan is None and shift > ap.replan_abort_shift_m:
-                self._enter(Phase.ABORT, now, f"no feasible approach after the target moved {shift * 100:.1f} cm")
+            # the drift from the target the plan being followed was made for (failed re-plans in
+            # between do not reset it)
+            drift = float(np.linalg.norm(target - self.plan_origin)) if self.plan_origin is not None else shift
+            if plan is None and max(shift, drift) > ap.replan_abort_shift_m:
+                self._enter(Phase.ABORT, now, f"no feasible approach after the target moved "
+                                              f"{max(shift, drift) * 100:.1f} cm")
                 return np.zeros(N_JOINTS), {}
             if plan is None:  # a small shift: the old plan still ends near it, SERVO corrects the rest
                 self.events.append((now, self.phase.value, f"re-plan for a {shift * 100:.1f} cm shift failed: keeping the plan"))
             else:
-                self.plan = plan
+                self.plan, self.plan_origin = plan, target.copy()
                 self.events.append((now, self.phase.value, f"re-planned for a {shift * 100:.1f} cm shift: "
                                                            f"approach along {plan.label}"))
             self.plan_target = target.copy()
@@ -706,6 +726,7 @@ class CaptureController:
             return self._retract(inp, q, qd, rot, problem)
         if age > self.cfg.estimate.stale_after_s and not blind_ok:
             self.tool_close = False
+            self.dwell_since = None         # the dwell starts again once the fix is fresh
             if self.phase == Phase.CAPTURE:
                 self._enter(Phase.SERVO, now, "track lost while closing: tool opened")
             return self._hold_or_scan(inp, problem)

@@ -267,6 +267,9 @@ class UpdateInfo:
     d2: float = 0.0                  # gate statistic of the detection
 
 
+_LIKELIHOOD_FLOOR = 1e-300   # a laser reading's likelihood per hypothesis is at least this
+
+
 def _normalise(log_w: np.ndarray) -> np.ndarray:
     m = np.max(log_w)
     return log_w - (m + math.log(np.sum(np.exp(log_w - m))))
@@ -602,7 +605,8 @@ class TargetTracker:
                                          rotation_jacobian=True)
         reading = float(obs.laser_range)
         if not math.isfinite(reading):
-            lik = np.where(hit, mdl.laser_miss_prob, 1.0)
+            # floored: with laser_miss_prob 0 a no-return on every hypothesis would weigh them all 0
+            lik = np.maximum(np.where(hit, mdl.laser_miss_prob, 1.0), _LIKELIHOOD_FLOOR)
             log_w = _normalise(st.log_w + np.log(lik))
             return TrackState(st.stamp, st.xs, st.ps, st.rotations, log_w, st.updates), 0.0
         safe = np.where(hit, dist, reading)
@@ -611,7 +615,8 @@ class TargetTracker:
                                           jac_r[:, None, :] if self.orientation_std_rad > 0 else None)
         clutter = mdl.laser_clutter_prob / mdl.laser_max_range
         from_cube = np.where(hit, (1.0 - mdl.laser_clutter_prob - mdl.laser_miss_prob) * np.exp(loglik), 0.0)
-        lik = from_cube + clutter
+        # floored: with laser_clutter_prob 0 a reading no hypothesis's beam explains weighs all 0
+        lik = np.maximum(from_cube + clutter, _LIKELIHOOD_FLOOR)
         rho = from_cube / lik                              # P(reading from the cube | hypothesis)
         dx = xk - st.xs
         xm = st.xs + rho[:, None] * dx                      # mixture of "from the cube" and "clutter"

@@ -1025,3 +1025,110 @@ def test_a_converging_track_is_not_taken_for_a_moving_target():
     every = replace(CFG, estimate=replace(CFG.estimate, velocity_max_std_m=1.0))
     old = _fixes(CaptureController(ROBOT, every, HEAVY, reach=REACH), EXP5_1_FIRST_FIXES)
     assert np.linalg.norm(old._target_now(9.0) - old.target_world) > 0.02
+
+
+def _still_input(t, joints, target, stamp=None):
+    """A cycle's input with the arm at rest at ``joints``, the base at the world origin and the
+    estimate ``target`` (world, σ 1 mm) stamped ``stamp`` (default ``t``)."""
+    est = TargetEstimate(np.asarray(target, float), np.eye(3) * 1e-6, t if stamp is None else stamp, True)
+    return ControlInput(t, np.asarray(joints, float), np.zeros(6), np.zeros(3),
+                        np.array([0.0, 0.0, 0.0, 1.0]), est)
+
+
+def test_failed_re_plans_do_not_hide_how_far_the_target_has_moved(controller, monkeypatch):
+    """A target moving 3 cm at a time in APPROACH, no re-plan found: each shift keeps the plan, but
+    once it has moved replan_abort_shift_m (8 cm) from where the plan was made for, ABORT (the
+    old pre-capture pose would put the cage into it)."""
+    c = fresh(controller)
+    out = c.step(_still_input(0.0, STOWED, TARGET))
+    assert out.phase == "APPROACH", out.reason
+    monkeypatch.setattr(c, "_plan", lambda target, inp: (True, None))
+    t, target, outs = DT, TARGET.copy(), []
+    for _ in range(3):
+        target = target + np.array([0.0, 0.03, 0.0])
+        for _ in range(int(1.0 / DT)):               # past jump_confirm_s and the fix's filter
+            outs.append(c.step(_still_input(t, STOWED, target)))
+            t += DT
+            if outs[-1].phase != "APPROACH":
+                break
+    kept = [r for _, _, r in c.events if "failed: keeping the plan" in r]
+    assert len(kept) == 2, c.events
+    assert outs[-1].phase == "ABORT" and "after the target moved 9.0 cm" in outs[-1].reason, outs[-1].reason
+
+
+def test_a_background_plan_asked_before_the_arm_moved_on_is_dropped():
+    """SCAN asks a plan in the background and holds; a cycle without a fresh fix moves the arm
+    again (the sweep): the plan, made from where the arm was, is dropped and asked again."""
+    c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH, background_planning=True)
+    try:
+        out = c.step(_still_input(0.0, STOWED, TARGET))
+        assert out.phase == "SCAN" and "planning" in out.reason
+        first = c.background_planner.future
+        out = c.step(ControlInput(DT, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]), None))
+        assert np.any(out.rates)                            # moving again (backing off)
+        first.result(timeout=120)
+        out = c.step(_still_input(2 * DT, STOWED, TARGET))
+        assert out.phase == "SCAN" and "planning" in out.reason, out.reason
+        assert c.background_planner.future is not first     # asked again, from here
+    finally:
+        c.background_planner.close()
+
+
+def test_the_dwell_starts_again_after_the_track_was_lost_while_closing():
+    """CAPTURE with a tool that is slow to report (close_timeout_s 5 s): the track goes stale past
+    the servo's blind advance, the tool opens (SERVO); when the fix is fresh again the tool
+    closes only after a whole dwell, not at once."""
+    cfg = replace(CFG, capture=replace(CFG.capture, close_timeout_s=5.0))
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
+    plant, out = _into_servo(c)
+    while out.phase != "CAPTURE":
+        out = plant.c.step(ControlInput(plant.t, plant.q[7:].copy(), plant.qd.copy(), plant.q[:3].copy(),
+                                        plant.q[3:7].copy(), plant.estimate(), False))
+        vb = rmrc.base_rate_map(c.model, c.data, plant.q) @ out.rates
+        plant.q = pin.integrate(c.model, plant.q, np.concatenate([vb, out.rates]) * DT)
+        plant.qd, plant.t = out.rates, plant.t + DT
+        assert plant.t < 60, out.reason
+    frozen = plant.t - DT
+    while out.phase == "CAPTURE":                         # the fix ages; the arm holds
+        out = c.step(ControlInput(plant.t, plant.q[7:].copy(), np.zeros(6), plant.q[:3].copy(),
+                                  plant.q[3:7].copy(), plant.estimate(stamp=frozen), False))
+        plant.t += DT
+    assert out.phase == "SERVO" and not out.tool_close
+    assert any("track lost while closing" in r for _, _, r in c.events)
+    closed_after = None
+    for k in range(int(1.0 / DT)):
+        out = c.step(ControlInput(plant.t, plant.q[7:].copy(), np.zeros(6), plant.q[:3].copy(),
+                                  plant.q[3:7].copy(), plant.estimate(), False))
+        plant.t += DT
+        if out.tool_close:
+            closed_after = k
+            break
+    assert closed_after is not None and closed_after * DT >= cfg.capture.dwell_s - DT, closed_after
+
+
+def test_time_going_back_starts_over_from_scan(controller):
+    """A clock that goes back (a bag looped, the world restarted) would leave every timer and fix
+    ahead of it: the controller starts over in SCAN, and says so."""
+    plant, out = _into_servo(controller)
+    assert out.phase == "SERVO"
+    plant.t = 0.0
+    out = plant.step(est=None)
+    assert out.phase == "SCAN" and out.reason == "searching for the target", out.reason
+    assert any("time went back" in r for _, _, r in controller.events)
+    assert controller.target_world is None and controller.plan is None
+
+
+def test_a_planner_that_raises_ends_the_run_with_its_error(controller, monkeypatch):
+    """A bug in the planner (here: make_plan raising) is not a crash of the cycle: no plan, and
+    the run aborts with the error in its reason."""
+    c = fresh(controller)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+    monkeypatch.setattr(c.motion_planner, "make_plan", broken)
+    out = c.step(_still_input(0.0, STOWED, TARGET))
+    for k in range(1, int(20 / DT)):
+        if out.phase == "ABORT":
+            break
+        out = c.step(_still_input(k * DT, STOWED, TARGET))
+    assert out.phase == "ABORT" and "planner error (RuntimeError: boom)" in out.reason, out.reason

@@ -89,6 +89,12 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
         for k in range(n):
             stamp = stamp_from_seconds(0.02 * k)
             js, od = _state(0.02 * k, stowed.tolist())
+            if k == 7:   # a NaN base pose, then a zero quaternion, before the good one: dropped, counted
+                bad_od = _state(0.02 * k, stowed.tolist())[1]
+                bad_od.pose.pose.position.x = float("nan")
+                pub_od.publish(bad_od)
+                bad_od.pose.pose.position.x, bad_od.pose.pose.orientation.w = 0.0, 0.0
+                pub_od.publish(bad_od)
             pub_js.publish(js)
             pub_od.publish(od)
             est = PoseWithCovarianceStamped(header=Header(stamp=stamp, frame_id="base_link"))
@@ -116,7 +122,8 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
                     again = time.monotonic() + 1.0
             assert len(commands) >= k + 1, f"no command for cycle {k} within 30 s"
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2):
+        while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2
+                                               or int(counts.get("odom_rejected", 0)) < 2):
             spin(0.1)
         assert proc.poll() is None, "controller died"
     finally:
@@ -125,6 +132,7 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
     assert len(commands) >= n and all(len(c) == 6 and all(np.isfinite(c)) for c in commands[:n])
     assert phases and phases[0] == "SCAN"
     assert counts["estimates_rejected"] == "2", counts
+    assert counts["odom_rejected"] == "2", counts
     assert float(counts["reach_max_m"]) > 0.5
     assert "reach" in out
 
@@ -166,6 +174,10 @@ def test_a_cycles_estimate_is_set_by_the_stamps_not_by_arrival_order():
     stamped.add_estimate(image_fused)
     stamped.add_status(_status("TRACKING", image_stamp=0.08))
     assert stamped.at(0.11) == (image_fused, True)
+    # the clock went back to 0.05 s (a looped bag): what is stamped after it is another run's
+    for inputs in (latest, stamped):
+        inputs.drop_after(0.05)
+        assert inputs.at(0.10) == (inputs.estimates[-1], True) and inputs.estimates[-1].stamp == 0.04
 
 
 def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_environment):

@@ -326,3 +326,24 @@ def test_an_edge_made_by_the_image_border_is_not_taken_for_the_silhouette():
     assert err < 0.015 and nees < 16.3
     _, nees_old, _ = _views_with_the_cube_low_in_the_image(-1.0)
     assert nees_old > 16.3
+
+
+def test_zero_clutter_and_miss_probabilities_keep_the_track_finite():
+    """With ``laser_clutter_prob`` and ``laser_miss_prob`` 0 (the node accepts both) a reading no
+    hypothesis explains, and a no-return on the cube, have zero likelihood under every hypothesis:
+    floored, they leave the weights as they were instead of 0/0."""
+    rng = np.random.default_rng(8)
+    data = sweep(rng, n=90)
+    obs = observations(data)
+    for i in range(30, 90, 4):    # clutter 0.3 m behind the cube, or no return
+        o = obs[i]
+        reading = o.laser_range + 0.3 if (i // 4) % 2 and o.laser_range else float("inf")
+        obs[i] = Observation(o.stamp, K, o.camera, o.detection, o.laser, reading)
+    tracker = TargetTracker(model=SensorModel(laser_clutter_prob=0.0, laser_miss_prob=0.0))
+    errors = []
+    for (t, truth, _), o in zip(data, obs):
+        tracker.add(o)
+        x = tracker.estimate().x
+        assert np.all(np.isfinite(x)), (t, x)
+        errors.append(np.linalg.norm(x[:3] - truth))
+    assert rms(np.array(errors[40:])) < 0.01

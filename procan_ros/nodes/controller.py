@@ -125,6 +125,11 @@ class PerceptionInputs:
         self.statuses.append((status_stamp(msg), msg.message == "TRACKING"))
         del self.statuses[:-self.keep]
 
+    def drop_after(self, t: float) -> None:
+        """Forget what is stamped after ``t`` (s): the clock went back, those are another run's."""
+        self.estimates = [e for e in self.estimates if e.stamp <= t + 1e-9]
+        self.statuses = [s for s in self.statuses if s[0] <= t + 1e-9]
+
     def at(self, t: float) -> Tuple[Optional[TargetEstimate], bool]:
         """(estimate, tracking) for the cycle at ``t`` (s)."""
         if self.min_age_s <= 0.0:
@@ -184,7 +189,8 @@ class ControllerNode(Node):
         self.last_step_stamp: Optional[float] = None
         self.phase: Optional[str] = None
         self.tool_close: Optional[bool] = None
-        self.counts = {"estimates": 0, "estimates_rejected": 0, "joint_states_rejected": 0, "cycles": 0}
+        self.counts = {"estimates": 0, "estimates_rejected": 0, "joint_states_rejected": 0,
+                       "odom_rejected": 0, "cycles": 0}
         self.last_out = None
         self.command_unmatched = False    # no subscriber when the last command went out
         self.command_sent = 0.0           # when it went out (wall, monotonic s)
@@ -245,6 +251,12 @@ class ControllerNode(Node):
         self._maybe_step()
 
     def _on_odom(self, msg: Odometry) -> None:
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
+        if not all(math.isfinite(v) for v in values) or math.sqrt(sum(v * v for v in values[3:])) < 1e-6:
+            self.counts["odom_rejected"] += 1
+            self._warn("odom_rejected", "/base/odom dropped: expected a finite pose with a non-zero quaternion")
+            return
         self.odom = msg
         self._maybe_step()
 
@@ -266,6 +278,12 @@ class ControllerNode(Node):
                     or time.monotonic() - since > self.repeat_after):
                 self._publish_command(self.last_out.rates)
             return
+        if self.last_step_stamp is not None and t < self.last_step_stamp - 1e-9:
+            # the clock went back (a looped bag, a restarted world): the core starts over from
+            # SCAN, and the estimates stamped after t are another run's
+            self.get_logger().warn(f"time went back from {self.last_step_stamp:.2f} s to {t:.2f} s: "
+                                   "the controller starts over")
+            self.perception.drop_after(t)
         self.last_step_stamp = t
         inp = control_input(self.joints, self.odom, *self.perception.at(t), self.captured)
         t0 = time.monotonic()
@@ -283,6 +301,8 @@ class ControllerNode(Node):
         self._set_phase(out.phase, out.reason, t)
         # events inside a phase (re-plans and the like); phase changes are logged by _set_phase
         events = self.core.events
+        if len(events) < self.events_logged:     # the core started over (time went back)
+            self.events_logged = 0
         for i in range(self.events_logged, len(events)):
             when, phase, text = events[i]
             before = events[i - 1][1] if i > 0 else "SCAN"
