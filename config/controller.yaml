@@ -3,6 +3,10 @@
 # (inertial = base pose at t = 0, from /base/odom) and `base_link` (target estimate).
 # `common` holds every key; a preset overrides some of them (`./procan run --set ...` picks one).
 control_period_s: 0.02            # one command per world period (50 Hz)
+# A cycle's time going back further than this (a bag played in a loop, a world restarted under a
+# running controller) starts the controller over in SCAN; a smaller step back repeats the last
+# command without stepping (a state re-sent with an older stamp).
+clock_back_restart_s: 1.0
 default_preset: default
 
 common:

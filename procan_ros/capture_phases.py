@@ -189,6 +189,7 @@ class CaptureController:
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
         # seconds); inline (lock-step, tests): the cycle waits and runs are deterministic
         self.background_planner = BackgroundPlanner(self.motion_planner) if background_planning else None
+        self.restarts = 0     # times the clock went back and the controller started over (step)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -373,13 +374,21 @@ class CaptureController:
     def _plan(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[bool, Optional[Plan]]:
         """(ready, plan) for ``target_world``: inline, :meth:`make_plan` now; with a background
         planner, (False, None) while the worker plans (the caller holds), then its result. A
-        result is for the phase it was asked in: one asked before a phase change is dropped. A
-        planner that raises gives no plan, the error as its rejection (the run aborts with it)."""
+        result is for the phase it was asked in: one asked before a phase change is dropped, and
+        one asked from joints further than ``approach.via_tolerance_rad`` from the current ones is
+        asked again. A planner that raises gives no plan, the error as its rejection (the run
+        aborts with it)."""
         try:
             if self.background_planner is None:
                 return True, self.make_plan(target_world, inp)
-            ready, plan = self.background_planner.poll((self.phase, self.phase_since), target_world,
-                                                       self.target_axes, *self._plan_inputs(inp))
+            args = ((self.phase, self.phase_since), target_world, self.target_axes) + self._plan_inputs(inp)
+            ready, plan = self.background_planner.poll(*args)
+            asked = self.background_planner.asked_joints
+            if ready and plan is not None and asked is not None and np.max(np.abs(
+                    np.asarray(inp.joint_position, float) - asked)) > self.cfg.approach.via_tolerance_rad:
+                # made from where the arm was when it was asked (it moved on since: a sweep or a
+                # back-off without a fresh fix, a look while the track settled): ask again from here
+                return self.background_planner.poll(*args)
         except Exception as exc:    # noqa: BLE001 - a planner bug ends the run with its reason, not the node
             self.plan_rejections = {f"planner error ({type(exc).__name__}: {exc})": 1}
             return True, None
@@ -397,10 +406,17 @@ class CaptureController:
     def step(self, inp: ControlInput) -> ControlOutput:
         now = float(inp.time)
         if self.last_time is not None and now < self.last_time - 1e-9:
-            # the clock went back (a bag replayed in a loop, a world restarted): every stamp and
-            # timer of the run so far is ahead of it, so start over from SCAN
             back = self.last_time - now
+            if back <= self.cfg.clock_back_restart_s:
+                # a state re-sent with an older stamp: not a new cycle (the timers stay as they are)
+                return ControlOutput(self.prev_rates.copy(), bool(self.tool_close), self.phase.value,
+                                     self.reason, {"clock_back_s": back})
+            # the clock went back (a bag replayed in a loop, a world restarted): every stamp and
+            # timer of the run so far is ahead of it, so start over from SCAN (a held payload stays
+            # held)
             self.reset()
+            self.tool_close = bool(inp.captured)
+            self.restarts += 1
             self.events.append((now, self.phase.value, f"time went back {back:.2f} s: restarted"))
         if self.phase_since is None:
             self.phase_since = now
@@ -474,9 +490,6 @@ class CaptureController:
                                              f"rotation {plan.predicted_rotation:.3f} rad{note}")
             return self._approach(inp, q, qd, rot, None)
         self.settle_since = None
-        if self.background_planner is not None:
-            # the arm moves again (sweep, back-off): a plan asked from where it was is not for here
-            self.background_planner.discard()
         if now - self.phase_since > sc.timeout_s:
             self._enter(Phase.ABORT, now, f"scan timeout: no target found in {sc.timeout_s:g} s")
             return np.zeros(N_JOINTS), {}

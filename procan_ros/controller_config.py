@@ -207,6 +207,7 @@ class ControllerConfig:
     retract: RetractSettings
     abort: AbortSettings
     reach: ReachSettings
+    clock_back_restart_s: float = 1.0
 
 
 # ----------------------------------------------------------------- value checks
@@ -288,7 +289,7 @@ def parse_controller_config(raw: dict, preset: Optional[str] = None,
 def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     if not isinstance(raw, dict):
         raise ConfigError("expected a mapping at top level")
-    known = {"control_period_s", "default_preset", "common", "presets"}
+    known = {"control_period_s", "clock_back_restart_s", "default_preset", "common", "presets"}
     extra = set(raw) - known
     if extra:
         raise ConfigError(f"unknown key {sorted(extra)[0]!r} (known: {', '.join(sorted(known))})")
@@ -300,6 +301,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
         raise ConfigError(f"preset {name!r} unknown; choose one of {sorted(presets)}")
     merged = deep_merge(_section(raw, "common"), presets[name] or {}, "")
     period = _num("control_period_s", raw.get("control_period_s"), positive=True)
+    clock_back = _num("clock_back_restart_s", raw.get("clock_back_restart_s", 1.0), positive=True)
 
     r = _section(merged, "rmrc")
     rmrc = _build(RmrcSettings, r, "rmrc.",
@@ -425,7 +427,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                                            merged.get("max_joint_acceleration_rad_s2"), N_JOINTS,
                                            positive=True),
         rmrc=rmrc, ik=ik, estimate=est, scan=scan, approach=approach, servo=servo, capture=c,
-        retract=retract, abort=abort, reach=reach)
+        retract=retract, abort=abort, reach=reach, clock_back_restart_s=clock_back)
 
 
 def load_controller_config(path: Path | str | None = None, preset: Optional[str] = None) -> ControllerConfig:

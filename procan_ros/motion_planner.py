@@ -596,6 +596,7 @@ class BackgroundPlanner:
         self.future: Optional[Future] = None
         self.key = None
         self.rejections: Dict[str, int] = {}
+        self.asked_joints: Optional[np.ndarray] = None   # rad, the joints of the last plan asked
 
     def _run(self, target_world, target_axes, q0, joints, limit):
         plan = self.twin.make_plan(target_world, target_axes, q0, joints, limit)
@@ -605,13 +606,14 @@ class BackgroundPlanner:
         """(ready, plan) of the plan for ``key`` (the arguments as :meth:`MotionPlanner.make_plan`'s,
         copied when it is submitted)."""
         if self.future is not None and self.future.done():
-            if self.key == key:
-                plan, self.rejections = self.future.result()
-                self.future, self.key = None, None
+            future, asked = self.future, self.key
+            self.future, self.key = None, None      # (a plan that raised is not asked again)
+            if asked == key:
+                plan, self.rejections = future.result()
                 return True, plan
-            self.future, self.key = None, None
         if self.future is None:
             self.key = key
+            self.asked_joints = np.array(joints, dtype=float)
             self.future = self.pool.submit(self._run, *(np.array(v, dtype=float) for v in (
                 target_world, target_axes, q0, joints, limit)))
         return False, None

@@ -1056,22 +1056,55 @@ def test_failed_re_plans_do_not_hide_how_far_the_target_has_moved(controller, mo
     assert outs[-1].phase == "ABORT" and "after the target moved 9.0 cm" in outs[-1].reason, outs[-1].reason
 
 
-def test_a_background_plan_asked_before_the_arm_moved_on_is_dropped():
-    """SCAN asks a plan in the background and holds; a cycle without a fresh fix moves the arm
-    again (the sweep): the plan, made from where the arm was, is dropped and asked again."""
+def test_a_background_plan_asked_before_the_arm_moved_on_is_asked_again():
+    """SCAN asks a plan in the background and holds; without a fresh fix the arm moves on (here
+    the back-off from the last fix). The plan, made from where the arm was, is not taken once it
+    is done: it is asked again from where the arm is."""
     c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH, background_planning=True)
     try:
-        out = c.step(_still_input(0.0, STOWED, TARGET))
+        plant = KinematicPlant(c, STOWED)
+        out = plant.step()
         assert out.phase == "SCAN" and "planning" in out.reason
         first = c.background_planner.future
-        out = c.step(ControlInput(DT, STOWED, np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]), None))
-        assert np.any(out.rates)                            # moving again (backing off)
+        start = plant.q[7:].copy()
+        while np.max(np.abs(plant.q[7:] - start)) <= 2 * CFG.approach.via_tolerance_rad:
+            plant.step(est=None)
+            assert plant.t < 10.0
         first.result(timeout=120)
-        out = c.step(_still_input(2 * DT, STOWED, TARGET))
+        out = plant.step()
         assert out.phase == "SCAN" and "planning" in out.reason, out.reason
-        assert c.background_planner.future is not first     # asked again, from here
+        assert c.background_planner.future is not None and c.background_planner.future is not first
+        np.testing.assert_allclose(c.background_planner.asked_joints, plant.q[7:], atol=0.05)
     finally:
         c.background_planner.close()
+
+
+def test_a_background_plan_that_raised_is_not_raised_again():
+    """BackgroundPlanner: a plan whose worker raised re-raises once, at the poll that collects it;
+    the next poll asks a new plan instead of raising the old error again."""
+    planner = MotionPlanner(ROBOT, CFG, HEAVY)
+    calls = []
+
+    def broken(*args, **kwargs):
+        calls.append(1)
+        raise RuntimeError("boom")
+    planner.make_plan = broken
+    background = BackgroundPlanner(planner)
+    background.twin.make_plan = broken
+    q0 = dyn.configuration(joints=STOWED)
+    args = (TARGET, np.eye(3), q0, STOWED, ROBOT.velocity_limit)
+    try:
+        assert background.poll("key", *args) == (False, None)
+        while not background.future.done():
+            time.sleep(0.01)
+        with pytest.raises(RuntimeError, match="boom"):
+            background.poll("key", *args)
+        assert background.poll("key", *args) == (False, None)      # asked again
+        while not background.future.done():
+            time.sleep(0.01)
+        assert len(calls) == 2
+    finally:
+        background.close()
 
 
 def test_the_dwell_starts_again_after_the_track_was_lost_while_closing():
@@ -1116,6 +1149,16 @@ def test_time_going_back_starts_over_from_scan(controller):
     assert out.phase == "SCAN" and out.reason == "searching for the target", out.reason
     assert any("time went back" in r for _, _, r in controller.events)
     assert controller.target_world is None and controller.plan is None
+    # a step back within clock_back_restart_s (a state re-sent with an older stamp) is no new
+    # cycle: the last command again, the phase and its timers as they were
+    for _ in range(5):
+        out = plant.step(est=None)
+    phase_since, rates = controller.phase_since, controller.prev_rates.copy()
+    plant.t -= 0.5
+    out = plant.c.step(ControlInput(plant.t, plant.q[7:].copy(), plant.qd.copy(), plant.q[:3].copy(),
+                                    plant.q[3:7].copy(), None, False))
+    assert out.info == {"clock_back_s": pytest.approx(0.5 - DT)} and np.array_equal(out.rates, rates)
+    assert controller.phase_since == phase_since and controller.restarts == 1
 
 
 def test_a_planner_that_raises_ends_the_run_with_its_error(controller, monkeypatch):

@@ -85,12 +85,12 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
                 and time.monotonic() < deadline:
             spin(0.1)
         pub_status.publish(DiagnosticStatus(name="range_fusion/track", message="TRACKING"))
-        n = 25
+        n, t0 = 25, 2.0
         for k in range(n):
-            stamp = stamp_from_seconds(0.02 * k)
-            js, od = _state(0.02 * k, stowed.tolist())
+            stamp = stamp_from_seconds(t0 + 0.02 * k)
+            js, od = _state(t0 + 0.02 * k, stowed.tolist())
             if k == 7:   # a NaN base pose, then a zero quaternion, before the good one: dropped, counted
-                bad_od = _state(0.02 * k, stowed.tolist())[1]
+                bad_od = _state(t0 + 0.02 * k, stowed.tolist())[1]
                 bad_od.pose.pose.position.x = float("nan")
                 pub_od.publish(bad_od)
                 bad_od.pose.pose.position.x, bad_od.pose.pose.orientation.w = 0.0, 0.0
@@ -121,6 +121,13 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
                     pub_od.publish(od)
                     again = time.monotonic() + 1.0
             assert len(commands) >= k + 1, f"no command for cycle {k} within 30 s"
+        # the clock goes back 2.5 s (a looped bag): the controller starts over, and still commands
+        js, od = _state(0.0, stowed.tolist())
+        pub_js.publish(js)
+        pub_od.publish(od)
+        end = time.monotonic() + 30
+        while len(commands) < n + 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and (len(commands) < n or int(counts.get("estimates_rejected", 0)) < 2
                                                or int(counts.get("odom_rejected", 0)) < 2):
@@ -129,12 +136,13 @@ def test_controller_commands_every_cycle_and_drops_bad_estimates(ros_environment
     finally:
         out = stop_node(proc, ex, node, ctx, timeout=30)
     assert proc.returncode == 0, out
-    assert len(commands) >= n and all(len(c) == 6 and all(np.isfinite(c)) for c in commands[:n])
+    assert len(commands) >= n + 1 and all(len(c) == 6 and all(np.isfinite(c)) for c in commands[:n + 1])
     assert phases and phases[0] == "SCAN"
     assert counts["estimates_rejected"] == "2", counts
     assert counts["odom_rejected"] == "2", counts
     assert float(counts["reach_max_m"]) > 0.5
     assert "reach" in out
+    assert "time went back from 2.48 s to 0.00 s" in out and "time went back 2.48 s: restarted" in out, out
 
 
 def _status(message, image_stamp=None, laser_stamp=None):

@@ -196,6 +196,7 @@ class ControllerNode(Node):
         self.command_sent = 0.0           # when it went out (wall, monotonic s)
         self.answered_at: Optional[float] = None   # when a /servo/pulse_us came after it (monotonic s)
         self.events_logged = 0
+        self.events_seen = None           # the core's event list those were logged from
         self.step_ms = []
         self._last_warn = {}
         self.pub_cmd = self.create_publisher(Float64MultiArray, "/controller/commands", RELIABLE)
@@ -254,9 +255,11 @@ class ControllerNode(Node):
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
         values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
         if not all(math.isfinite(v) for v in values) or math.sqrt(sum(v * v for v in values[3:])) < 1e-6:
+            # counted; its cycle still steps, and the core holds (zero rates through the
+            # acceleration limiter), so the cycle gets its command and a lock-step world goes on
             self.counts["odom_rejected"] += 1
-            self._warn("odom_rejected", "/base/odom dropped: expected a finite pose with a non-zero quaternion")
-            return
+            self._warn("odom_rejected", "/base/odom without a finite pose and a non-zero quaternion: "
+                                        "holding for its cycle")
         self.odom = msg
         self._maybe_step()
 
@@ -278,7 +281,8 @@ class ControllerNode(Node):
                     or time.monotonic() - since > self.repeat_after):
                 self._publish_command(self.last_out.rates)
             return
-        if self.last_step_stamp is not None and t < self.last_step_stamp - 1e-9:
+        back = self.last_step_stamp - t if self.last_step_stamp is not None else 0.0
+        if back > self.core.cfg.clock_back_restart_s:
             # the clock went back (a looped bag, a restarted world): the core starts over from
             # SCAN, and the estimates stamped after t are another run's
             self.get_logger().warn(f"time went back from {self.last_step_stamp:.2f} s to {t:.2f} s: "
@@ -301,8 +305,8 @@ class ControllerNode(Node):
         self._set_phase(out.phase, out.reason, t)
         # events inside a phase (re-plans and the like); phase changes are logged by _set_phase
         events = self.core.events
-        if len(events) < self.events_logged:     # the core started over (time went back)
-            self.events_logged = 0
+        if events is not self.events_seen:       # the core started over (time went back): a new list
+            self.events_seen, self.events_logged = events, 0
         for i in range(self.events_logged, len(events)):
             when, phase, text = events[i]
             before = events[i - 1][1] if i > 0 else "SCAN"
