@@ -383,9 +383,9 @@ class CaptureController:
                 return True, self.make_plan(target_world, inp)
             args = ((self.phase, self.phase_since), target_world, self.target_axes) + self._plan_inputs(inp)
             ready, plan = self.background_planner.poll(*args)
-            asked = self.background_planner.asked_joints
-            if ready and plan is not None and asked is not None and np.max(np.abs(
-                    np.asarray(inp.joint_position, float) - asked)) > self.cfg.approach.via_tolerance_rad:
+            if ready and plan is not None and np.max(np.abs(np.asarray(inp.joint_position, float)
+                                                            - self.background_planner.asked_joints)) \
+                    > self.cfg.approach.via_tolerance_rad:
                 # made from where the arm was when it was asked (it moved on since: a sweep or a
                 # back-off without a fresh fix, a look while the track settled): ask again from here
                 return self.background_planner.poll(*args)
@@ -403,11 +403,20 @@ class CaptureController:
         return self.motion_planner.clearance(q, target_world, self.target_axes)
 
     # ------------------------------------------------------------------ the cycle
+    def clock_back(self, now: float) -> float:
+        """How far (s) ``now`` lies before the last cycle's time (0 when it does not)."""
+        return 0.0 if self.last_time is None else max(0.0, self.last_time - float(now))
+
+    def restarts_at(self, now: float) -> bool:
+        """Whether a cycle at ``now`` starts the controller over (:meth:`step`): the clock went
+        back more than ``clock_back_restart_s``."""
+        return self.clock_back(now) > self.cfg.clock_back_restart_s
+
     def step(self, inp: ControlInput) -> ControlOutput:
         now = float(inp.time)
-        if self.last_time is not None and now < self.last_time - 1e-9:
-            back = self.last_time - now
-            if back <= self.cfg.clock_back_restart_s:
+        back = self.clock_back(now)
+        if back > 1e-9:
+            if not self.restarts_at(now):
                 # a state re-sent with an older stamp: not a new cycle (the timers stay as they are)
                 return ControlOutput(self.prev_rates.copy(), bool(self.tool_close), self.phase.value,
                                      self.reason, {"clock_back_s": back})

@@ -207,7 +207,7 @@ class ControllerConfig:
     retract: RetractSettings
     abort: AbortSettings
     reach: ReachSettings
-    clock_back_restart_s: float = 1.0
+    clock_back_restart_s: float
 
 
 # ----------------------------------------------------------------- value checks

@@ -44,6 +44,7 @@ class KinematicPlant:
         self.t = 0.0
         self.target = np.asarray(target, float)
         self.captured = False
+        self.grasps = True            # False: a tool that never reports a capture
         self.closes = 0
 
     def estimate(self, visible=True, stamp=None, position=None) -> TargetEstimate | None:
@@ -53,14 +54,19 @@ class KinematicPlant:
         p = rot.T @ (self.target - self.q[:3]) if position is None else position
         return TargetEstimate(p, np.eye(3) * 1e-6, self.t if stamp is None else stamp, True)
 
+    def input(self, est, hold=False) -> ControlInput:
+        """The cycle input of this state with the estimate ``est`` (``hold``: the joint rates
+        read 0, the arm at rest)."""
+        return ControlInput(self.t, self.q[7:].copy(), np.zeros(6) if hold else self.qd.copy(),
+                            self.q[:3].copy(), self.q[3:7].copy(), est, self.captured)
+
     def step(self, est="auto"):
         est = self.estimate() if isinstance(est, str) else est
-        out = self.c.step(ControlInput(self.t, self.q[7:].copy(), self.qd.copy(), self.q[:3].copy(),
-                                       self.q[3:7].copy(), est, self.captured))
+        out = self.c.step(self.input(est))
         if out.tool_close and not self.captured:
             tcp, _ = rmrc.tcp_pose(self.c.model, self.c.data, self.q)
             self.closes += 1
-            if np.linalg.norm(tcp - self.target) <= 0.03:
+            if self.grasps and np.linalg.norm(tcp - self.target) <= 0.03:
                 self.captured = True
         model = self.c.motion_planner.payload_model if self.captured else self.c.model
         data = self.c.motion_planner.payload_data if self.captured else self.c.data
@@ -1114,24 +1120,19 @@ def test_the_dwell_starts_again_after_the_track_was_lost_while_closing():
     cfg = replace(CFG, capture=replace(CFG.capture, close_timeout_s=5.0))
     c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
     plant, out = _into_servo(c)
+    plant.grasps = False
     while out.phase != "CAPTURE":
-        out = plant.c.step(ControlInput(plant.t, plant.q[7:].copy(), plant.qd.copy(), plant.q[:3].copy(),
-                                        plant.q[3:7].copy(), plant.estimate(), False))
-        vb = rmrc.base_rate_map(c.model, c.data, plant.q) @ out.rates
-        plant.q = pin.integrate(c.model, plant.q, np.concatenate([vb, out.rates]) * DT)
-        plant.qd, plant.t = out.rates, plant.t + DT
+        out = plant.step()
         assert plant.t < 60, out.reason
     frozen = plant.t - DT
     while out.phase == "CAPTURE":                         # the fix ages; the arm holds
-        out = c.step(ControlInput(plant.t, plant.q[7:].copy(), np.zeros(6), plant.q[:3].copy(),
-                                  plant.q[3:7].copy(), plant.estimate(stamp=frozen), False))
+        out = c.step(plant.input(plant.estimate(stamp=frozen), hold=True))
         plant.t += DT
     assert out.phase == "SERVO" and not out.tool_close
     assert any("track lost while closing" in r for _, _, r in c.events)
     closed_after = None
     for k in range(int(1.0 / DT)):
-        out = c.step(ControlInput(plant.t, plant.q[7:].copy(), np.zeros(6), plant.q[:3].copy(),
-                                  plant.q[3:7].copy(), plant.estimate(), False))
+        out = c.step(plant.input(plant.estimate(), hold=True))
         plant.t += DT
         if out.tool_close:
             closed_after = k
@@ -1155,8 +1156,7 @@ def test_time_going_back_starts_over_from_scan(controller):
         out = plant.step(est=None)
     phase_since, rates = controller.phase_since, controller.prev_rates.copy()
     plant.t -= 0.5
-    out = plant.c.step(ControlInput(plant.t, plant.q[7:].copy(), plant.qd.copy(), plant.q[:3].copy(),
-                                    plant.q[3:7].copy(), None, False))
+    out = plant.c.step(plant.input(None))
     assert out.info == {"clock_back_s": pytest.approx(0.5 - DT)} and np.array_equal(out.rates, rates)
     assert controller.phase_since == phase_since and controller.restarts == 1
 

@@ -41,6 +41,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, Header, String
 
+from procan_ros import dynamics
 from procan_ros.capture_phases import CaptureController, ControlInput, TargetEstimate
 from procan_ros.controller_config import load_controller_config
 from procan_ros.nodes.node_runtime import ParameterError, declare, positive, run, seconds_from_stamp
@@ -253,8 +254,9 @@ class ControllerNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        values = [p.x, p.y, p.z, o.x, o.y, o.z, o.w]
-        if not all(math.isfinite(v) for v in values) or math.sqrt(sum(v * v for v in values[3:])) < 1e-6:
+        try:   # the core's own check of a base pose
+            dynamics.configuration((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        except dynamics.ModelError:
             # counted; its cycle still steps, and the core holds (zero rates through the
             # acceleration limiter), so the cycle gets its command and a lock-step world goes on
             self.counts["odom_rejected"] += 1
@@ -281,11 +283,10 @@ class ControllerNode(Node):
                     or time.monotonic() - since > self.repeat_after):
                 self._publish_command(self.last_out.rates)
             return
-        back = self.last_step_stamp - t if self.last_step_stamp is not None else 0.0
-        if back > self.core.cfg.clock_back_restart_s:
+        if self.core.restarts_at(t):
             # the clock went back (a looped bag, a restarted world): the core starts over from
             # SCAN, and the estimates stamped after t are another run's
-            self.get_logger().warn(f"time went back from {self.last_step_stamp:.2f} s to {t:.2f} s: "
+            self.get_logger().warn(f"time went back from {self.core.last_time:.2f} s to {t:.2f} s: "
                                    "the controller starts over")
             self.perception.drop_after(t)
         self.last_step_stamp = t
