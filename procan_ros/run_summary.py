@@ -69,9 +69,14 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
                                                      np.abs(euler).max(axis=0).tolist()))
         # the study's runs ended at the capture (its retraction was not evaluated): the same span
         t_odom = np.array([t for t, _ in odom])
+        # the rotation angle from the start (rad): Euler angles lose their meaning beyond ~1 rad
+        # (exp1's light base turns 1.7 rad: α and γ near π)
+        angle = Rotation.from_quat(quat).magnitude()
+        summary["base_rotation_max_rad"] = float(angle.max())
         if captured_times and np.any(t_odom <= captured_times[0]):
             summary["base_attitude_max_until_capture_rad"] = dict(zip(
                 ("alpha", "beta", "gamma"), np.abs(euler[t_odom <= captured_times[0]]).max(axis=0).tolist()))
+            summary["base_rotation_max_until_capture_rad"] = float(angle[t_odom <= captured_times[0]].max())
     if joints:
         eff = np.array([m.effort for _, m in joints])
         vel = np.array([m.velocity for _, m in joints])

@@ -30,6 +30,9 @@ def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
     assert s["final_tcp_error_m"] < 0.03           # the CubeSat is held at the TCP, stowed
     assert s["collisions"] == 0                     # no clip, no push
     assert s["reach_margin_m"] > 0                  # reported, and the target is inside the bound
+    # the base's rotation angle until the capture, under half the study's (0.088 rad measured)
+    assert 0.0 < s["base_rotation_max_until_capture_rad"] <= s["base_rotation_max_rad"]
+    assert s["base_rotation_max_until_capture_rad"] <= 0.5 * scenario.study["attitude_max_rad"]
     # the world does not simulate the arm's contact with itself: measured from the joint states,
     # no box goes more than 1.5 cm deeper into the base than at the stowed fold (0.9 cm measured,
     # the front sweep; exp3's approach took the cage 10.8 cm in)
