@@ -70,7 +70,7 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         # the study's runs ended at the capture (its retraction was not evaluated): the same span
         t_odom = np.array([t for t, _ in odom])
         # the rotation angle from the start (rad): Euler angles lose their meaning beyond ~1 rad
-        # (exp1's light base turns 1.7 rad: α and γ near π)
+        # (exp1's light base, wip/light-base-rise: 1.80 rad with α 2.39 and γ 2.23)
         angle = Rotation.from_quat(quat).magnitude()
         summary["base_rotation_max_rad"] = float(angle.max())
         if captured_times and np.any(t_odom <= captured_times[0]):
