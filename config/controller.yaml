@@ -207,7 +207,11 @@ common:
     max_plan_error_m: 0.005         # an IK solution further than this from its goal is infeasible
     min_condition_margin: 8.0       # the planned capture pose needs κ below condition_stop − this
     blind_s: 4.0                    # the world-frame fix of a still target is used this long while the camera looks away
-    clearance_m: 0.010              # the cage and wrist keep this far from the cube (faces along world axes) on the way
+    # The cage and wrist keep this far from the cube (its estimated faces) on the way. 1 cm until
+    # 2026-12-22: on an AMD EPYC the detector's boxes differ in their last bits, exp5_1's re-plan
+    # took a path predicted 1.04 cm clear and its real cage panel touched the cube (every
+    # lock-step run there); at 1.5 cm the table is captured as before, exp5_1 in 15.0 s (16.0).
+    clearance_m: 0.015
     via_tolerance_rad: 0.08         # a via pose counts as passed within this (max joint error)
     rotation_cost: 10.0             # plan score: predicted duration (s) + this × predicted max base rotation (rad)
     # The plan's approach directions are planned in this many worker processes (procan_ros/

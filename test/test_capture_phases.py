@@ -162,8 +162,10 @@ def test_a_longer_standoff_is_planned_only_where_nothing_clears_at_the_first(con
     from the early pose too (25°)."""
     early = ControlInput(1.84, np.array([0.0, 2.6, 2.6, 0.499, -0.611, 0.003]), np.zeros(6),
                          np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
+    # (and the 1 cm clearance these poses were measured with: at the shipped 1.5 cm the later
+    # pose's 14 cm paths at these levels clip too)
     cfg = replace(CFG, approach=replace(CFG.approach, extra_tilts_rad=(0.21, 0.28), fallback_tilts_rad=(0.35,),
-                                        lean_azimuths_rad=(0.0,)))
+                                        lean_azimuths_rad=(0.0,), clearance_m=0.010))
     c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
     plan = c.make_plan(TARGET, early)
     assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
@@ -189,7 +191,9 @@ def test_a_long_transit_keeps_the_fallback_standoff(controller):
                          np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), None, False)
     target = np.array([-0.1, -0.003, 0.401])
     # the leans towards the line of sight only: a lean aside finds a short transit there (below)
-    toward = replace(CFG, approach=replace(CFG.approach, lean_azimuths_rad=(0.0,)))
+    # (and the 1 cm clearance this find pose was measured with: at the shipped 1.5 cm no plan
+    # leaning towards the line of sight clears the cube from here)
+    toward = replace(CFG, approach=replace(CFG.approach, lean_azimuths_rad=(0.0,), clearance_m=0.010))
     c = CaptureController(ROBOT, toward, HEAVY, reach=REACH)
     plan = c.make_plan(target, found)
     assert plan is not None and plan.standoff == pytest.approx(0.16), plan and plan.label
@@ -815,7 +819,7 @@ def test_a_capture_leg_the_servo_cannot_follow_is_rejected(controller):
     limit = ROBOT.velocity_limit
     end = _end_on_pose(c, q0, "arm first", pre, pre_w, r_w, limit)
     qf, _, clear, _ = c.motion_planner.simulate_path(q0, c.motion_planner._path("arm first", EXP2_FOUND, end), limit, TARGET)
-    assert clear > CFG.approach.clearance_m
+    assert clear > 0.010          # clear of the cube by the 1 cm it was measured with (1.26 cm)
     assert c.motion_planner._servo_line_rotation(qf, TARGET, r_w, limit) is None
     assert c.motion_planner._capture_leg_rotation(qf, cap, TARGET, r_w, a_w, limit) is None
     plant, _ = _into_servo(controller)
@@ -966,7 +970,10 @@ def test_a_servo_leg_too_fast_at_the_advance_speed_is_planned_slower():
     target = np.array(target)
     inp = ControlInput(t, np.array(joints), np.zeros(6), np.array(base_p),
                        np.array(base_q) / np.linalg.norm(base_q))
-    c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    # the 1 cm clearance this find pose was measured with (at 1.5 cm another plan, 0.335 rad; the
+    # whole graph's own find pose at 1.5 cm gives this one, predicted 0.267)
+    cfg = replace(CFG, approach=replace(CFG.approach, clearance_m=0.010))
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
     plan = c.make_plan(target, inp)
     assert plan is not None, c.plan_rejections
     nominal = CFG.servo.advance_speed_m_s
