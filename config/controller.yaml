@@ -86,12 +86,27 @@ common:
     #    stowed camera) is seen whole only from there: at the stowed fold the only whole views of
     #    it leave the cage 2-3 cm off the cube and every path to them touches it; the old sweep
     #    went on to the right and hit it at 8.1 s.
-    # Known limit: a target as close as exp1's (15 cm in front of the base) is swept by the cage
-    # in step 1 (at 1.2 s). Measured (benchmarks/scan_coverage.py): see the README.
+    # A target as close as exp1's (15 cm in front of the base) is swept by the cage in step 1 (at
+    # 1.2 s): the light base scans through light_waypoints (below). Measured
+    # (benchmarks/scan_coverage.py): see the README.
     joints: [j2, j3, j4, j5]
     waypoints: [[2.6, 2.6, 0.1, -0.9], [2.6, 2.6, 1.0, -0.3],
                 [3.0, 1.4, 2.5, 2.2], [3.0, 1.4, 0.0, 1.6], [3.0, 1.4, -2.5, 2.2], [3.0, 1.4, -1.5, 1.2],
                 [3.0, 1.4, 1.5, 1.2], [3.0, 1.4, 1.5708, 0.0], [2.6, 2.6, 1.5708, 0.0]]
+    # A base this light (kg; the light preset, 1.874 kg) scans through light_waypoints instead: the
+    # arm rises first, the wrist held (j3 unfolds to 0.5: the forearm up over the shoulder), and
+    # the wrist sweeps from up there; back at the stowed fold, the front sweep comes last. The
+    # light base turns ~3x as much as the heavy one, and the study captured neither of its
+    # scenarios (exp1, exp2), so there is no time to beat there; what it must not do is touch a
+    # target before seeing it. exp1's cube, 15 cm in front of the base face, is swept by the
+    # front sweep's cage at 1.2 s; this rise keeps 6 cm from it and its second view (j4 -1.5,
+    # j5 1.5) sees it whole 1.5 cm clear, the base turned 0.96 rad (pitched towards it). A target
+    # the rise finds but cannot plan on (exp2's, 20 cm higher) is planned again at the stowed
+    # fold: scan.reposition_pose, the rise retraced (the base turned back to ~0.1 rad).
+    light_base_max_kg: 3.0
+    light_waypoints: [[3.0, 0.5, 1.5708, 0.0], [3.0, 0.5, -1.5, 1.5], [3.0, 0.5, 0.0, 2.0],
+                      [3.0, 0.5, 2.0, 1.5], [3.0, 0.5, 1.5708, 0.0], [2.6, 2.6, 1.5708, 0.0],
+                      [2.6, 2.6, 0.1, -0.9], [2.6, 2.6, 1.0, -0.3], [2.6, 2.6, 1.5708, 0.0]]
     # A scan after a lost track holds the arm where it is and sweeps only the wrist
     rescan_joints: [j4, j5]
     rescan_waypoints: [[0.0, -0.9], [0.0, -0.4], [0.7, -0.6], [0.7, -1.3], [0.0, -1.4], [-0.7, -1.3], [-0.7, -0.6]]

@@ -5,13 +5,15 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
 * **SCAN** — move the scan joints through ``scan.waypoints`` until a fresh, tracked estimate
   arrives; then check the target (at the base / beyond any reach → ABORT) and plan. The first
   scan sweeps the wrist to the front at the stowed fold, then raises the arm to a look-out fold
-  (the wrist high behind the shoulder) whose wrist sweep sees targets close to the front whole;
+  (the wrist high behind the shoulder) whose wrist sweep sees targets close to the front whole
+  (a light base, ``scan.light_base_max_kg``, rises first: ``scan.light_waypoints``);
   a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
   A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
   one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
   No feasible approach from where the target was found: once a track, the joints' straight
   line back to ``scan.reposition_pose`` (stowed; zero momentum: retracing the scan's rise turns
-  the base back), the wrist turned to keep the laser on the fix, a look there for the cube's
+  the base back; where that line clips the cube, the wrist first, then the arm), the wrist
+  turned to keep the laser on the fix, a look there for the cube's
   attitude (``scan.reposition_look_s``), and the plan again; a second failure → ABORT.
 * **APPROACH** — deliberative: the plan of :meth:`procan_ros.motion_planner.MotionPlanner.make_plan`
   (an approach direction, its pre-capture and capture poses by IK, a joint path predicted
@@ -184,6 +186,9 @@ class CaptureController:
                                           base_mass)
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
         self.reposition_pose = robot.pose(config.scan.reposition_pose) if config.scan.reposition_pose else None
+        # the first scan's waypoints: a light base rises first (scan.light_base_max_kg)
+        self.scan_waypoints = config.scan.light_waypoints if self.base_mass <= config.scan.light_base_max_kg \
+            else config.scan.waypoints
         # the approach plan, the retraction and the free-floating predictions
         self.motion_planner = MotionPlanner(robot, config, base_mass, self.model)
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
@@ -218,6 +223,8 @@ class CaptureController:
         self.backoff_blocked = False                 # the back-off stopped gaining: sweep from here
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.reposition_goal: Optional[np.ndarray] = None   # SCAN: joints the arm goes back to, to plan there
+        self.reposition_vias: List[np.ndarray] = []          # ... through these first (the rise retraced)
+        self.reposition_retraced = False                     # ... and it went through them
         self.reposition_look_until: Optional[float] = None  # ... then looks at the target until then
         self.reposition_since = 0.0                 # ... since when (s; approach.timeout_s bounds the line)
         self.repositioned = False                   # ... once a track (a second plan failing aborts)
@@ -523,7 +530,7 @@ class CaptureController:
                 return res.rates, {"rmrc_status": res.status}
         joints = np.asarray(inp.joint_position, float)
         idx, waypoints = (list(sc.rescan_joints), sc.rescan_waypoints) if self.rescan else \
-            (list(sc.joints), sc.waypoints)
+            (list(sc.joints), self.scan_waypoints)
         goal = np.asarray(waypoints[self.scan_index % len(waypoints)])
         if np.max(np.abs(joints[idx] - goal)) < sc.waypoint_tolerance_rad:
             self.scan_index += 1
@@ -537,32 +544,44 @@ class CaptureController:
             self.reason = "track lost: scanning"
         return rates, {"scan_waypoint": self.scan_index % len(waypoints)}
 
-    def _reposition_goal(self, q, target_world, captured: bool) -> Optional[np.ndarray]:
-        """Where SCAN may take the arm to plan again (None: it may not): j1-j3 of
-        ``scan.reposition_pose`` with the wrist turned so that the laser's beam points at
-        ``target_world`` from there (the base where the joints' line there is predicted to leave
-        it). Once a track; not when the arm is there already, when that line comes within
-        ``approach.clearance_m`` of the cube, or when it is not predicted to turn the base back
-        (exp1's light base, whose cube the scan knocked away: 1.46 rad at the stowed fold)."""
-        if self.reposition_pose is None or self.repositioned:
-            return None
+    def _look_goal(self, q, target_world, captured: bool) -> np.ndarray:
+        """Joints (rad): j1-j3 of ``scan.reposition_pose`` with the wrist turned so that the
+        laser's beam points at ``target_world`` from there (the base where the joints' line there
+        is predicted to leave it)."""
         limit = self._speed_limit(captured)
-        goal = self.reposition_pose.copy()
-        at, _, _, _ = self.motion_planner.simulate_path(q, [goal], limit)
+        at, _, _, _ = self.motion_planner.simulate_path(q, [self.reposition_pose.copy()], limit)
         for _ in range(200):      # the look's own law, run to rest (its rates are capped, 0.05 s steps)
             rates = self._look_at_rates(at, target_world, captured)
             if np.max(np.abs(rates)) < 1e-3:
                 break
             at[7:] += 0.05 * rates
-        goal = at[7:].copy()
+        return at[7:].copy()
+
+    def _reposition_goal(self, q, target_world, captured: bool) -> Optional[np.ndarray]:
+        """Where SCAN may take the arm to plan again (None: it may not): the straight line to
+        :meth:`_look_goal`; where that line comes within ``approach.clearance_m`` of the cube,
+        the rise retraced (:attr:`reposition_vias`: the wrist to the pose's first, then the arm)
+        to ``scan.reposition_pose`` itself, from where the first scan goes on. Once a track; not
+        when the arm is there already, when neither way clears the cube, or when it is not
+        predicted to turn the base back."""
+        if self.reposition_pose is None or self.repositioned:
+            return None
+        limit = self._speed_limit(captured)
+        goal = self._look_goal(q, target_world, captured)
         if np.max(np.abs(goal - q[7:])[:3]) < self.cfg.approach.via_tolerance_rad:
             return None
-        there, _, clear, _ = self.motion_planner.simulate_path(q, [goal], limit, target_world,
-                                                               target_axes=self.target_axes)
-        if clear < self.cfg.approach.clearance_m or \
-                rmrc.base_rotation_angle(there) >= rmrc.base_rotation_angle(q):
-            return None
-        return goal
+        # the straight line; where it comes too close to the cube, the way the scan rose retraced:
+        # the wrist back to the pose's first, then the arm (exp2's light base, found on the rise)
+        # (there the first scan goes on from the pose, its wrist sweep finds the target again)
+        retrace = [np.concatenate([q[7:10], self.reposition_pose[3:]])]
+        for vias, end in (([], goal), (retrace, self.reposition_pose.copy())):
+            there, _, clear, _ = self.motion_planner.simulate_path(q, vias + [end], limit, target_world,
+                                                                   target_axes=self.target_axes)
+            if clear >= self.cfg.approach.clearance_m and \
+                    rmrc.base_rotation_angle(there) < rmrc.base_rotation_angle(q):
+                self.reposition_vias = [v.copy() for v in vias]
+                return end
+        return None
 
     def _reposition(self, inp, q) -> Tuple[np.ndarray, dict]:
         """SCAN after a failed plan: the joints' straight line to :attr:`reposition_goal`
@@ -572,19 +591,36 @@ class CaptureController:
         fresh estimate is then planned on."""
         now, ap, sc = inp.time, self.cfg.approach, self.cfg.scan
         joints = np.asarray(inp.joint_position, float)
-        if self.reposition_goal is not None and np.max(np.abs(self.reposition_goal - joints)) < ap.via_tolerance_rad:
+        if self.reposition_goal is not None and self.reposition_vias and \
+                np.max(np.abs(self.reposition_vias[0] - joints)) < ap.via_tolerance_rad:
+            self.reposition_vias.pop(0)
+            self.reposition_retraced = True
+        if self.reposition_goal is not None and not self.reposition_vias and \
+                np.max(np.abs(self.reposition_goal - joints)) < ap.via_tolerance_rad:
             self.reposition_goal = None
+            turned = rmrc.base_rotation_angle(q)
+            if self.reposition_retraced:
+                # the rise retraced: the first scan goes on after the pose (its front sweep)
+                idx = list(sc.joints)
+                at = [k for k, w in enumerate(self.scan_waypoints)
+                      if np.max(np.abs(np.asarray(w) - self.reposition_pose[idx])) < sc.waypoint_tolerance_rad]
+                self.scan_index, self.rescan = (at[0] + 1 if at else 0), False
+                self.settle_since = None
+                self.events.append((now, self.phase.value, f"at {sc.reposition_pose} (the rise retraced), the "
+                                    f"base turned {turned:.3f} rad: scanning on from there"))
+                return np.zeros(N_JOINTS), {"repositioning": True}
             self.reposition_look_until = now + sc.reposition_look_s
             self.events.append((now, self.phase.value, f"at {sc.reposition_pose}, the base turned "
-                                f"{rmrc.base_rotation_angle(q):.3f} rad: looking at the target"))
+                                f"{turned:.3f} rad: looking at the target"))
         if self.reposition_goal is not None and now - self.reposition_since > ap.timeout_s:
             self.reposition_goal = None
             self._enter(Phase.ABORT, now, f"the arm did not reach {sc.reposition_pose} within "
                                           f"{ap.timeout_s:g} s (no feasible approach from where the target was found)")
             return np.zeros(N_JOINTS), {}
         if self.reposition_goal is not None:
+            towards = self.reposition_vias[0] if self.reposition_vias else self.reposition_goal
             self.reason = f"no feasible approach from here: the arm back to {sc.reposition_pose}"
-            return self._transit_rates(joints, self.reposition_goal, self._speed_limit(inp.captured)), \
+            return self._transit_rates(joints, towards, self._speed_limit(inp.captured)), \
                 {"repositioning": True}
         self.reason = f"at {sc.reposition_pose}: looking at the target"
         return self._look_at_rates(q, self.target_world, inp.captured), {"repositioning": True}

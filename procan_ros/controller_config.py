@@ -77,6 +77,8 @@ class EstimateSettings:
 class ScanSettings:
     joints: Tuple[int, ...]                          # 0-based indices of the swept joints
     waypoints: Tuple[Tuple[float, ...], ...]         # angles (rad) of those joints
+    light_base_max_kg: float                         # a base this light or lighter scans through ...
+    light_waypoints: Tuple[Tuple[float, ...], ...]   # ... these instead (the same joints)
     rescan_joints: Tuple[int, ...]                   # the same, for a scan after a lost track
     rescan_waypoints: Tuple[Tuple[float, ...], ...]  # (the arm is wherever the track was lost)
     speed_fraction: float
@@ -332,14 +334,16 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
         return (tuple(joint_names.index(n) for n in names),
                 tuple(_vec(f"scan.{waypoints_key}[{i}]", w, len(names)) for i, w in enumerate(wps)))
     joints, waypoints = sweep("joints", "waypoints")
+    _, light_waypoints = sweep("joints", "light_waypoints")
     rescan_joints, rescan_waypoints = sweep("rescan_joints", "rescan_waypoints")
     reposition = s.get("reposition_pose")
     if not isinstance(reposition, str):
         raise ConfigError(f"scan.reposition_pose must be a pose name of config/robot.yaml or '', got {reposition!r}")
     scan = _build(ScanSettings, s, "scan.",
-                  {"joints": joints, "waypoints": waypoints, "reposition_pose": reposition,
+                  {"joints": joints, "waypoints": waypoints, "light_waypoints": light_waypoints,
+                   "reposition_pose": reposition,
                    "rescan_joints": rescan_joints, "rescan_waypoints": rescan_waypoints},
-                  speed_fraction={"positive": True, "upper": 1.0},
+                  speed_fraction={"positive": True, "upper": 1.0}, light_base_max_kg={"nonneg": True},
                   settle_look_after_s={"nonneg": True}, settle_look_gain={"nonneg": True},
                   settle_look_rate_rad_s={"nonneg": True}, reposition_look_s={"nonneg": True})
 

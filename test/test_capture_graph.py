@@ -95,3 +95,28 @@ def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
     assert np.all(torque <= robot.effort_limit * 1.001)
     mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
     assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
+
+
+@pytest.fixture(scope="module")
+def exp1_run(tmp_path_factory):
+    scenario = load_scenario("exp1")
+    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=25.0,
+                      progress=False)
+    return scenario, GraphRunner(scenario, tmp_path_factory.mktemp("exp1") / "run", opts).run()
+
+
+def test_exp1_is_captured_after_the_light_base_rises_first(exp1_run):
+    """exp1 (the light base, the cube 15 cm in front of its face; the study ended 11.03 cm short)
+    with the whole graph: the light base's scan rises first (scan.light_waypoints; the front
+    sweep took the cage into this cube at 1.2 s), finds the cube from up there, and captures it
+    without touching it before (21.8 s on 2026-12-22; the run stops at 25 s, in the retraction)."""
+    scenario, s = exp1_run
+    assert s["error"] is None
+    assert s["captured"], (s["final_phase"], s.get("final_reason"))
+    assert s["collisions"] == 0
+    assert s["reach_margin_m"] > 0
+    approach = next(t for t, p in s["phases"] if p == "APPROACH")
+    assert approach > 5.0                           # found on the rise, not in a front sweep
+    robot = load_robot_config()
+    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
+    assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit

@@ -754,6 +754,37 @@ def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatc
     assert c._reposition_goal(q, on_the_way, False) is None
 
 
+
+def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller):
+    """The light base's scan (scan.light_waypoints) rises first; exp2's cube, found from up there
+    with no plan, is 2.3 cm into the straight line back to the stowed fold. The way back then goes
+    through the wrist's stowed angles, then the arm's (the rise retraced, to the stowed fold
+    itself), which clears it and turns the base back from 0.94 rad to under 0.1; the first scan
+    then goes on from there (its front sweep)."""
+    light = ROBOT.base_mass("light")
+    c = CaptureController(ROBOT, CFG, light, reach=ReachBound(0.0, 0.560, np.zeros(6), np.zeros(6), light))
+    assert c.scan_waypoints == CFG.scan.light_waypoints
+    q = dyn.configuration(joints=STOWED)
+    for wp in ([0.0, 3.0, 0.5, 1.5708, 0.0, 0.0], [0.0, 3.0, 0.5, -1.5, 1.5, 0.0]):   # the rise, its second view
+        q, _, _, _ = c.motion_planner.simulate_path(q, [np.array(wp)], ROBOT.velocity_limit)
+    exp2 = np.array([0.3, 0.0, 0.4])
+    look = c._look_goal(q, exp2, False)                 # where the straight line would go
+    _, _, straight, _ = c.motion_planner.simulate_path(q, [look], ROBOT.velocity_limit, exp2, target_axes=np.eye(3))
+    goal = c._reposition_goal(q, exp2, False)
+    assert goal is not None and np.allclose(goal, STOWED) and len(c.reposition_vias) == 1
+    there, _, clear, _ = c.motion_planner.simulate_path(q, c.reposition_vias + [goal], ROBOT.velocity_limit,
+                                                        exp2, target_axes=np.eye(3))
+    assert straight < 0.0 < CFG.approach.clearance_m <= clear
+    assert rmrc.base_rotation_angle(q) > 0.9 and rmrc.base_rotation_angle(there) < 0.1
+    # the cycle follows the vias in turn, then the goal
+    c.phase, c.reposition_goal, c.repositioned = Phase.SCAN, goal, True
+    joints = q[7:].copy()
+    inp = ControlInput(time=0.0, joint_position=joints, joint_velocity=np.zeros(6), base_position=q[:3],
+                       base_quaternion=q[3:7], estimate=None, captured=False)
+    rates, info = c._reposition(inp, q)
+    assert info.get("repositioning") and np.allclose(np.sign(rates[3:5]), np.sign(c.reposition_vias[0][3:5] - joints[3:5]))
+    assert controller.scan_waypoints == CFG.scan.waypoints     # the heavy base: the front sweep first
+
 LIGHT = ROBOT.base_mass("light")
 EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front
 

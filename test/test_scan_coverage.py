@@ -1,6 +1,7 @@
 """The first SCAN sees a close target whole before the cage reaches it (test/scan_sweep.py: the
 scan with no estimate and the cube's collisions off, replayed against the study's targets).
 ~15 s wall."""
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -51,3 +52,29 @@ def test_the_wrist_only_sweep_reached_exp5_before_seeing_it(heavy_scans):
     v = first_view(old, _target("exp5_1"))
     assert v.touched_at_s is not None and v.touched_at_s < 3.5, v
     assert v.time_s is None or v.time_s > v.touched_at_s + 5.0
+
+
+@pytest.fixture(scope="module")
+def light_scans():
+    cfg = load_controller_config()
+    heavy_way = dataclasses.replace(cfg, scan=dataclasses.replace(cfg.scan, light_base_max_kg=0.0))
+    return record_scan("exp1", 10.0), record_scan("exp1", 3.0, config=heavy_way)
+
+
+def test_the_light_base_rises_first_and_sees_exp1_whole_before_the_cage_reaches_it(light_scans):
+    """exp1's cube, 15 cm in front of the light base's face: the light base's scan
+    (scan.light_waypoints) sees it whole from up there (the second view, ~8.8 s) and comes no
+    closer than 1 cm on the way (1.5 cm predicted)."""
+    shipped, _ = light_scans
+    v = first_view(shipped, _target("exp1"))
+    assert v.time_s is not None and v.time_s < 10.0, v
+    assert v.least_clearance_m > 0.01, v
+    assert v.touched_at_s is None
+
+
+def test_the_front_sweep_on_the_light_base_reaches_exp1_before_seeing_it(light_scans):
+    """The heavy base's scan (the front sweep at the stowed fold first) on the light base: its
+    cage reaches exp1's cube at ~1.2 s without a whole view of it before."""
+    _, front = light_scans
+    v = first_view(front, _target("exp1"))
+    assert v.time_s is None and v.touched_at_s is not None and v.touched_at_s < 1.5, v
