@@ -68,8 +68,12 @@ common:
     jump_growth_m_s: 0.01           # the fix's σ grows this fast between estimates (for at most max_extrapolation_s)
     # The cube's attitude from range fusion sets the face normals of the plan when its σ is below
     # this; otherwise the world axes. Under raised noise it came 8-9° off with σ 6-7°, and no
-    # approach fitted the tilted cube (exp2_1 aborted at the first plan).
-    orientation_max_std_rad: 0.05
+    # approach fitted the tilted cube (exp2_1 aborted at the first plan). 0.05 until 2026-12-22:
+    # from the light base's rise exp1's estimate came 29-33° off with σ 0.035-0.038 (world seeds
+    # 1-3; the laser's first hits on a cube 0.22 m away), so the plan took a tilted cube: no
+    # feasible approach (seed 2) or a servo leg into the cube (seed 3, 10 contacts); exp5_1's
+    # re-plan took one 9° off at σ 0.03-0.047. Every estimate measured below 0.03 was within 3°.
+    orientation_max_std_rad: 0.03
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
   scan:

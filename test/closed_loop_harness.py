@@ -65,7 +65,7 @@ class RangeFusionEstimate:
     instead (its best box scoring >= 0.25, as range_fusion takes it; ~4× the wall time)."""
 
     def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False,
-                 orientation_max_std_rad: float = 0.05):
+                 orientation_max_std_rad: float = 0.03):
         from world_sweep import _true_box  # test-only detector stand-in
         # the estimate goes through range_fusion's message and the controller node's reading of it
         # (rclpy's message classes only: no graph)

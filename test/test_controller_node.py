@@ -255,3 +255,29 @@ def test_a_state_offered_again_gets_its_command_again_only_when_unanswered(ros_e
     assert after_lost_answer > after_answer, "a state offered on after the answer: no command again"
     assert len(commands) > second, "an unanswered command was not sent again"
     assert all(c == commands[second - 1] for c in commands[second:])
+
+
+def test_a_cube_attitude_as_confident_as_exp1s_wrong_one_is_not_planned_on():
+    """The plan takes range fusion's cube attitude only below estimate.orientation_max_std_rad:
+    from the light base's rise, exp1's came 29-33° off with σ 0.035-0.038 rad (world seeds 1-3;
+    with the 0.05 gate seed 2 found no plan and seed 3 touched the cube 10 times); a converged
+    one (σ 0.022, within 3°) is taken."""
+    from procan_ros.controller_config import load_controller_config
+    from procan_ros.nodes.controller import estimate_from_message
+    gate = load_controller_config().estimate.orientation_max_std_rad
+
+    def message(rot_std):
+        msg = PoseWithCovarianceStamped()
+        msg.header.frame_id = "base_link"
+        msg.header.stamp = stamp_from_seconds(9.48)
+        msg.pose.pose.position.x, msg.pose.pose.position.z = 0.30, 0.19
+        msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = np.sin(0.25), np.cos(0.25)
+        cov = np.diag([1e-5] * 3 + [rot_std ** 2] * 3)
+        msg.pose.covariance = cov.reshape(-1).tolist()
+        return msg
+
+    wrong = estimate_from_message(message(0.036), gate)
+    assert wrong is not None and wrong.orientation is None        # the world axes: the centre only
+    converged = estimate_from_message(message(0.022), gate)
+    assert converged.orientation is not None
+    assert np.allclose(converged.orientation, [0, 0, np.sin(0.25), np.cos(0.25)])
