@@ -224,7 +224,7 @@ class CaptureController:
         self.settle_since: Optional[float] = None   # SCAN: since when a fresh track has been settling
         self.reposition_goal: Optional[np.ndarray] = None   # SCAN: joints the arm goes back to, to plan there
         self.reposition_vias: List[np.ndarray] = []          # ... through these first (the rise retraced)
-        self.reposition_retraced = False                     # ... and it went through them
+        self.reposition_retraced = False                     # ... the way there retraces the rise
         self.reposition_look_until: Optional[float] = None  # ... then looks at the target until then
         self.reposition_since = 0.0                 # ... since when (s; approach.timeout_s bounds the line)
         self.repositioned = False                   # ... once a track (a second plan failing aborts)
@@ -580,6 +580,7 @@ class CaptureController:
             if clear >= self.cfg.approach.clearance_m and \
                     rmrc.base_rotation_angle(there) < rmrc.base_rotation_angle(q):
                 self.reposition_vias = [v.copy() for v in vias]
+                self.reposition_retraced = bool(vias)
                 return end
         return None
 
@@ -594,7 +595,6 @@ class CaptureController:
         if self.reposition_goal is not None and self.reposition_vias and \
                 np.max(np.abs(self.reposition_vias[0] - joints)) < ap.via_tolerance_rad:
             self.reposition_vias.pop(0)
-            self.reposition_retraced = True
         if self.reposition_goal is not None and not self.reposition_vias and \
                 np.max(np.abs(self.reposition_goal - joints)) < ap.via_tolerance_rad:
             self.reposition_goal = None

@@ -11,15 +11,25 @@ from procan_ros.robot_config import JOINT_NAMES, load_robot_config
 from procan_ros.scenario import load_scenario
 
 
-@pytest.fixture(scope="module")
-def capture_run(tmp_path_factory):
-    scenario = load_scenario("exp2_1")
-    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=45.0,
+def graph_run(tmp_path_factory, name: str, time_limit_s: float):
+    """(scenario, summary with its ``run_dir``) of ``name`` run with the whole graph, lock-step."""
+    scenario = load_scenario(name)
+    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=time_limit_s,
                       progress=False)
-    run_dir = tmp_path_factory.mktemp("capture") / "run"
+    run_dir = tmp_path_factory.mktemp(name) / "run"
     summary = GraphRunner(scenario, run_dir, opts).run()
     summary["run_dir"] = run_dir
     return scenario, summary
+
+
+def per_joint(summary, key: str) -> np.ndarray:
+    """A per-joint figure of the run summary, in JOINT_NAMES order."""
+    return np.array([summary[key][j] for j in JOINT_NAMES])
+
+
+@pytest.fixture(scope="module")
+def capture_run(tmp_path_factory):
+    return graph_run(tmp_path_factory, "exp2_1", 45.0)
 
 
 def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
@@ -42,10 +52,10 @@ def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
 def test_limits_hold_in_the_capture_run(capture_run):
     _, s = capture_run
     robot = load_robot_config()
-    torque = np.array([s["joint_torque_max_nm"][j] for j in JOINT_NAMES])
+    torque = per_joint(s, "joint_torque_max_nm")
     assert np.all(torque <= robot.effort_limit * 1.001)
-    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
-    held = np.array([s["joint_speed_max_300ms_payload_rad_s"][j] for j in JOINT_NAMES])
+    mean = per_joint(s, "joint_speed_max_100ms_rad_s")
+    held = per_joint(s, "joint_speed_max_300ms_payload_rad_s")
     # 100 ms means (the servos chase 15 mrad PWM steps; 300 ms with the payload) within ω and ω40
     assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
     assert np.all(held <= robot.velocity_limit_payload), held / robot.velocity_limit_payload
@@ -69,10 +79,7 @@ def test_the_runs_controller_decisions_replay_from_its_bag(capture_run):
 
 @pytest.fixture(scope="module")
 def exp5_1_run(tmp_path_factory):
-    scenario = load_scenario("exp5_1")
-    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=40.0,
-                      progress=False)
-    return scenario, GraphRunner(scenario, tmp_path_factory.mktemp("exp5_1") / "run", opts).run()
+    return graph_run(tmp_path_factory, "exp5_1", 40.0)
 
 
 def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
@@ -91,18 +98,15 @@ def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
     attitude = max(s["base_attitude_max_until_capture_rad"].values())
     assert attitude <= 0.5 * scenario.study["attitude_max_rad"], s["base_attitude_max_until_capture_rad"]
     robot = load_robot_config()
-    torque = np.array([s["joint_torque_max_nm"][j] for j in JOINT_NAMES])
+    torque = per_joint(s, "joint_torque_max_nm")
     assert np.all(torque <= robot.effort_limit * 1.001)
-    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
+    mean = per_joint(s, "joint_speed_max_100ms_rad_s")
     assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
 
 
 @pytest.fixture(scope="module")
 def exp1_run(tmp_path_factory):
-    scenario = load_scenario("exp1")
-    opts = RunOptions(commander="controller", lockstep=True, image_max_rate_hz=1.0, time_limit_s=25.0,
-                      progress=False)
-    return scenario, GraphRunner(scenario, tmp_path_factory.mktemp("exp1") / "run", opts).run()
+    return graph_run(tmp_path_factory, "exp1", 25.0)
 
 
 def test_exp1_is_captured_after_the_light_base_rises_first(exp1_run):
@@ -118,5 +122,5 @@ def test_exp1_is_captured_after_the_light_base_rises_first(exp1_run):
     approach = next(t for t, p in s["phases"] if p == "APPROACH")
     assert approach > 5.0                           # found on the rise, not in a front sweep
     robot = load_robot_config()
-    mean = np.array([s["joint_speed_max_100ms_rad_s"][j] for j in JOINT_NAMES])
+    mean = per_joint(s, "joint_speed_max_100ms_rad_s")
     assert np.all(mean <= robot.velocity_limit), mean / robot.velocity_limit
