@@ -285,6 +285,15 @@ common:
     dwell_s: 0.2
     close_timeout_s: 0.6            # no /tool/captured after closing: open, back to SERVO
     max_attempts: 3
+    # PROCAN.md §5, step 7: the error stationary at the capture pose → close. Where the servo
+    # cannot bring the TCP inside position_tolerance_m (stopped at the GJM's conditioning limit:
+    # exp1's world seed 2 held 1.7 cm short at κ 31 > rmrc.condition_stop until the servo timeout)
+    # but the error has stopped shrinking (no servo.stall_progress_m gained for stationary_s) within
+    # stationary_tolerance_m, with the depth reference at the cube and the relative velocity
+    # inside its tolerance, the tool closes there (the world locks within 0.03; 5 mm left for the
+    # estimate's error). A miss counts as an attempt: open, back to SERVO, wait again.
+    stationary_tolerance_m: 0.025
+    stationary_s: 1.0
 
   retract:
     pose: stowed

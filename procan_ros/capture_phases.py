@@ -29,7 +29,9 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   ``servo.advance_clearance_m`` from it; it backs off when the lateral error grows or the
   clearance falls below ``servo.retreat_clearance_m`` with the cube near the cage mouth — align
   laterally first, then advance along the tool axis with the cage open.
-* **CAPTURE** — error and relative velocity inside tolerances for ``dwell_s`` → close the tool;
+* **CAPTURE** — error and relative velocity inside tolerances for ``dwell_s`` → close the tool
+  (also where the error has stopped shrinking inside ``capture.stationary_tolerance_m`` for
+  ``stationary_s``: the servo held short by the GJM's conditioning, PROCAN.md §5 step 7);
   ``/tool/captured`` → RETRACT; no capture within ``close_timeout_s`` → open, back to SERVO
   (``max_attempts``).
 * **RETRACT** — joint-space line to ``retract.pose`` (stowed) within ω40 → **DONE**.
@@ -879,8 +881,11 @@ class CaptureController:
             return np.zeros(N_JOINTS), info
 
         if self.phase == Phase.SERVO:
-            ready = (not outside and self.d_ref == 0.0 and distance < cp.position_tolerance_m
-                     and info["relative_speed_m_s"] < cp.velocity_tolerance_m_s)
+            still = not outside and self.d_ref == 0.0 and info["relative_speed_m_s"] < cp.velocity_tolerance_m_s
+            # the error stationary near the capture pose (stopped short by the GJM's conditioning
+            # or a joint's margin): close there (capture.stationary_tolerance_m)
+            stationary = distance < cp.stationary_tolerance_m and now - self.best_time >= cp.stationary_s
+            ready = still and (distance < cp.position_tolerance_m or stationary)
             if ready:
                 if self.dwell_since is None:
                     self.dwell_since = now
@@ -888,8 +893,10 @@ class CaptureController:
                     self.attempts += 1
                     self.tool_close = True
                     self.close_time = now
+                    how = "" if distance < cp.position_tolerance_m else \
+                        f", stationary for {now - self.best_time:.1f} s ({res.status})"
                     self._enter(Phase.CAPTURE, now, f"closing the tool (attempt {self.attempts}), "
-                                                    f"TCP error {distance * 100:.1f} cm")
+                                                    f"TCP error {distance * 100:.1f} cm{how}")
             else:
                 self.dwell_since = None
                 self.reason = "advancing" if self.d_ref < self.plan.standoff else "aligning laterally"

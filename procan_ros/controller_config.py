@@ -168,6 +168,8 @@ class CaptureSettings:
     dwell_s: float
     close_timeout_s: float
     max_attempts: int
+    stationary_tolerance_m: float  # the error stationary within this (m) for stationary_s: close anyway
+    stationary_s: float
 
 
 @dataclass(frozen=True)
@@ -404,6 +406,9 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                           f"servo.advance_clearance_m ({servo.advance_clearance_m})")
     c = _build(CaptureSettings, _section(merged, "capture"), "capture.",
                max_attempts={"positive": True, "integer": True}, velocity_filter_s={"nonneg": True})
+    if c.stationary_tolerance_m < c.position_tolerance_m:
+        raise ConfigError(f"capture.stationary_tolerance_m ({c.stationary_tolerance_m}) must not be below "
+                          f"capture.position_tolerance_m ({c.position_tolerance_m})")
     rt = _section(merged, "retract")
     if not isinstance(rt.get("pose"), str):
         raise ConfigError(f"retract.pose must be a pose name of config/robot.yaml, got {rt.get('pose')!r}")

@@ -908,6 +908,58 @@ def test_missed_capture_reopens_and_retries_then_aborts(controller):
     assert opened_after_close >= CFG.capture.max_attempts - 1
 
 
+class StuckPlant(KinematicPlant):
+    """The arm stops 1.8 cm short of the cube and no command moves it on (as exp1's world seed 2
+    held at κ 31, beyond rmrc.condition_stop, until the servo timeout)."""
+
+    stuck_at = 0.018
+
+    def step(self, est="auto"):
+        tcp, _ = rmrc.tcp_pose(self.c.model, self.c.data, self.q)
+        stuck = not self.captured and np.linalg.norm(tcp - self.target) < self.stuck_at
+        q = self.q.copy()
+        out = super().step(est)
+        if stuck:
+            self.q, self.qd = q, np.zeros(6)
+        return out
+
+
+def _stuck_run(cfg, after_s):
+    """(phase, reason, s from the stop to the close or None, the plant) of SERVO on a
+    :class:`StuckPlant`, run until the tool closes or ``after_s`` past the stop."""
+    plant, out = _into_servo(CaptureController(ROBOT, cfg, HEAVY, reach=REACH))
+    plant.__class__ = StuckPlant
+    stopped = None
+    for _ in range(int(30 / DT)):
+        out = plant.step()
+        tcp, _ = rmrc.tcp_pose(plant.c.model, plant.c.data, plant.q)
+        if stopped is None and np.linalg.norm(tcp - plant.target) < plant.stuck_at:
+            stopped = plant.t
+        if out.tool_close:
+            return out.phase, out.reason, plant.t - stopped, plant
+        if stopped is not None and plant.t - stopped > after_s or out.phase == "ABORT":
+            break
+    return out.phase, out.reason, None, plant
+
+
+def test_a_servo_held_short_closes_once_its_error_is_stationary():
+    """PROCAN.md §5 step 7: the TCP held 1.8 cm from the cube (outside the 1.2 cm tolerance,
+    inside the world's 3 cm lock) closes the tool once the error has stopped shrinking for
+    capture.stationary_s, and the cube is held; with the stationary tolerance at the capture
+    tolerance the tool stays open."""
+    cp = CFG.capture
+    assert cp.position_tolerance_m < StuckPlant.stuck_at < cp.stationary_tolerance_m < 0.03
+    phase, reason, after, plant = _stuck_run(CFG, 4.0)
+    assert phase == "CAPTURE" and "stationary" in reason, reason
+    assert cp.stationary_s <= after <= cp.stationary_s + cp.dwell_s + 0.2, after
+    assert plant.captured
+    out = plant.step()
+    assert out.phase == "RETRACT", out.reason
+    strict = replace(CFG, capture=replace(cp, stationary_tolerance_m=cp.position_tolerance_m))
+    phase, reason, after, _ = _stuck_run(strict, 3.0)
+    assert phase == "SERVO" and after is None, reason
+
+
 def test_out_of_bound_target_ends_at_the_bound(controller):
     """A target just outside the free-floating reach: the controller aims at the bound and
     aborts saying so (here with a deliberately small bound)."""
