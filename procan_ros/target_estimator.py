@@ -349,6 +349,7 @@ class TargetTracker:
     weight_tempering: float = 0.15   # hypothesis weights use likelihood^this (< 1: slower, safer)
     clipped_edge_agreement: float = 0.9  # weight of the hypotheses that must put a cut box's inside edge on a corner inside the image
     max_gated_in_a_row: int = 10     # this many detections gated out in a row (and no laser reading on the cube between): restart
+    close_range_m: float = 0.16      # ... whole boxes (inside the image) also when the laser read the cube only farther than this (m)
     covariance_floor_m: float = 0.002  # model error added to the published covariance (std, m)
     orientation_floor_rad: float = 0.02  # the same for the orientation (std, rad)
     initial_rotations: Optional[np.ndarray] = None  # (M, 3, 3) known orientation prior, else uniform
@@ -363,6 +364,7 @@ class TargetTracker:
     last_accepted: Optional[float] = None
     last_info: Optional[UpdateInfo] = None
     _gated_run: int = 0
+    _gated_whole_run: int = 0   # ... of boxes all inside the image (a laser reading does not reset it)
     _log: List[Tuple[float, Observation]] = field(default_factory=list)
     _states: List[Optional[TrackState]] = field(default_factory=list)  # state after each logged observation
     _base: Optional[TrackState] = None  # state before the first logged observation
@@ -396,8 +398,10 @@ class TargetTracker:
         info = self._refilter(idx, obs)
         self._trim()
         if obs.detection is not None:
-            self._gated_run = self._gated_run + 1 if info.reason == "gated out" else 0
-            if self._gated_run >= self.max_gated_in_a_row:
+            gated = info.reason == "gated out"
+            self._gated_run = self._gated_run + 1 if gated else 0
+            self._gated_whole_run = self._gated_whole_run + 1 if gated and self._whole_box(obs) else 0
+            if max(self._gated_run, self._gated_whole_run) >= self.max_gated_in_a_row:
                 # the boxes keep disagreeing with the track: it locked onto a wrong solution (or
                 # the target was pushed); start a new track from this detection
                 self.reset()
@@ -412,7 +416,15 @@ class TargetTracker:
             if info.laser_on_target is not None and info.laser_on_target > 0.5:
                 self.laser_used += 1
             if info.laser_on_target is not None and info.laser_on_target > 0.9:
-                self._gated_run = 0  # the laser still sees the cube where the track says: keep it
+                # the laser still sees the cube where the track says: keep it (close in, the
+                # boxes disagree with it: cut by the border, or whole with the cage's mouth around
+                # the cube, exp1/exp2/exp5_1 at 0.105-0.125 m). Farther than close_range_m not
+                # after whole boxes: one range fits a track centimetres off as well (exp1, world
+                # seed 5: boxes within 1.5 px of the truth gated out for 2 s at 0.25-0.16 m, the
+                # track 1.4 → 3.3 cm off on the laser alone, the cage into the cube)
+                self._gated_run = 0
+                if obs.laser_range < self.close_range_m:
+                    self._gated_whole_run = 0
                 if obs.detection is None and self.laser_keeps_track:
                     # close in, the cube overfills the image and the detector loses it; a reading
                     # the filter explains by the cube still shows it is there
@@ -451,10 +463,16 @@ class TargetTracker:
     def reset(self) -> None:
         self.state = None
         self.last_accepted = None
-        self._gated_run = 0
+        self._gated_run = self._gated_whole_run = 0
         self._log, self._states, self._base = [], [], None
 
     # --- filter -----------------------------------------------------------------------------
+    def _whole_box(self, obs: Observation) -> bool:
+        """Whether the observation's box lies inside the image, no edge within the model's
+        ``border_margin`` of its border (a box the border cut says less than the track)."""
+        d, k, m = obs.detection, obs.intrinsics, self.model.border_margin
+        return d.u_min > m and d.v_min > m and d.u_max < k.width - 1 - m and d.v_max < k.height - 1 - m
+
     @staticmethod
     def _sanitise(obs: Observation) -> Optional[Observation]:
         """Drop what cannot be used: a NaN/negative laser reading (a dropout) or one without a

@@ -281,6 +281,54 @@ def test_laser_on_the_cube_keeps_the_track_when_the_detector_loses_it(keeps):
         assert np.linalg.norm(tracker.published().position - data[-1][1]) < 0.005
 
 
+def _view(rng, t, cam_p, cam_r, box_centre, laser_centre, cube_rot=np.eye(3)):
+    """The observations from a given camera pose, as the node makes them (one per topic): the
+    box of a cube at ``box_centre``, the laser reading of one at ``laser_centre`` (1 px and 2 mm
+    noise)."""
+    pts = (cam_r.T @ ((cube_rot @ CORNERS.T).T + box_centre - cam_p).T).T
+    uv = np.array([K.project(p) for p in pts])
+    lo, hi = uv.min(axis=0) + rng.normal(0, 1.0, 2), uv.max(axis=0) + rng.normal(0, 1.0, 2)
+    las_p = cam_p + cam_r @ np.array([0.0, 0.015, 0.0])
+    las_r = np.column_stack([cam_r[:, 2], cam_r[:, 0], cam_r[:, 1]])
+    reading = ray_cube(las_p, las_r[:, 0], laser_centre, cube_rot) + rng.normal(0, 0.002)
+    cam = (cam_p, cam_r)
+    return (Observation(t, K, cam, Detection(t, lo[0], lo[1], hi[0], hi[1])),
+            Observation(t + 0.01, K, cam, None, (las_p, las_r), reading))
+
+
+@pytest.mark.parametrize("distance, restarts", [(0.30, True), (0.19, False)])
+def test_whole_boxes_that_keep_disagreeing_restart_the_track_unless_the_cube_is_close(distance, restarts):
+    """A track 2.5 cm off whose laser reading still fits it (exp1, world seed 5: the boxes within
+    1.5 px of the truth gated out for 2 s while the laser kept the track alive): whole boxes
+    gated 10 in a row restart it when the laser reads the cube farther than close_range_m (the
+    new track is on the boxes); closer, as the cage's mouth comes around the cube and its boxes
+    disagree with a good track, the laser keeps the track."""
+    rng = np.random.default_rng(11)
+    old = np.array([0.30, 0.0, 0.40])
+    new = old + np.array([0.0, 0.025, 0.0])        # lateral to the view
+    cam_p = old + np.array([-distance, 0.0, 0.0])
+    tracker = TargetTracker()
+    for i in range(30):                             # the track, on the cube where the laser says
+        wobble = cam_p + rng.normal(0, 0.01, 3)
+        for obs in _view(rng, i / 15, wobble, look_at(wobble, old), old, old):
+            tracker.add(obs)
+    assert np.linalg.norm(tracker.published().position - old) < 0.005
+    for i in range(30, 60):                         # the boxes say otherwise, the laser does not
+        box, laser = _view(rng, i / 15, cam_p, look_at(cam_p, old), new, old)
+        accepted = tracker.add(box)
+        assert accepted or tracker.last_info.reason == "gated out"
+        if i == 30:
+            assert not accepted and tracker._whole_box(box)
+        tracker.add(laser)
+    assert 0.14 < tracker.close_range_m < 0.25      # the faces' ranges here
+    if restarts:
+        assert tracker.restarts >= 1
+        assert np.linalg.norm(tracker.published().position[1] - new[1]) < 0.01
+    else:
+        assert tracker.restarts == 0
+        assert np.linalg.norm(tracker.published().position - old) < 0.01
+
+
 def clipped_box(rng, t, centre, cube_rot, cam_p, cam_r, pixel_std=1.0):
     """The box of the cube's silhouette clipped to the image (the detector's labels, scene.py):
     edge noise only off the border. Also how far each edge lies from the unclipped silhouette's."""

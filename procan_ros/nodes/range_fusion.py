@@ -75,6 +75,8 @@ class RangeFusionNode(Node):
             accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
             initial_velocity_std=positive("initial_velocity_std_m_s", p(
                 "initial_velocity_std_m_s", 0.002, "prior std of the target's velocity at track start (m/s)"), True),
+            close_range_m=positive("close_range_m", p(
+                "close_range_m", 0.16, "a laser reading on the cube closer than this keeps a track that whole boxes disagree with (m)")),
             covariance_floor_m=positive("covariance_floor_m", p(
                 "covariance_floor_m", 0.002, "model-error std added to the published covariance (m)"), True),
             seed=int(p("seed", 0, "seed of the orientation hypotheses")))
