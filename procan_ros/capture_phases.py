@@ -884,8 +884,9 @@ class CaptureController:
             still = not outside and self.d_ref == 0.0 and info["relative_speed_m_s"] < cp.velocity_tolerance_m_s
             # the error stationary near the capture pose (stopped short by the GJM's conditioning
             # or a joint's margin): close there (capture.stationary_tolerance_m)
+            within = distance < cp.position_tolerance_m
             stationary = distance < cp.stationary_tolerance_m and now - self.best_time >= cp.stationary_s
-            ready = still and (distance < cp.position_tolerance_m or stationary)
+            ready = still and (within or stationary)
             if ready:
                 if self.dwell_since is None:
                     self.dwell_since = now
@@ -893,7 +894,7 @@ class CaptureController:
                     self.attempts += 1
                     self.tool_close = True
                     self.close_time = now
-                    how = "" if distance < cp.position_tolerance_m else \
+                    how = "" if within else \
                         f", stationary for {now - self.best_time:.1f} s ({res.status})"
                     self._enter(Phase.CAPTURE, now, f"closing the tool (attempt {self.attempts}), "
                                                     f"TCP error {distance * 100:.1f} cm{how}")

@@ -467,11 +467,22 @@ class TargetTracker:
         self._log, self._states, self._base = [], [], None
 
     # --- filter -----------------------------------------------------------------------------
+    def _edges_inside(self, obs: Observation) -> np.ndarray:
+        """(4,) bool: which edges of the observation's box (u_min, v_min, u_max, v_max) lie
+        farther than the model's ``border_margin`` inside the image (the others the border may
+        have made)."""
+        d, k, margin = obs.detection, obs.intrinsics, self.model.border_margin
+        z = np.array([d.u_min, d.v_min, d.u_max, d.v_max])
+        limit = np.array([0.0, 0.0, k.width - 1.0, k.height - 1.0])
+        inside = np.abs(z - limit) > margin + 0.5
+        inside[:2] &= z[:2] > margin - 0.5
+        inside[2:] &= z[2:] < limit[2:] - margin
+        return inside
+
     def _whole_box(self, obs: Observation) -> bool:
-        """Whether the observation's box lies inside the image, no edge within the model's
-        ``border_margin`` of its border (a box the border cut says less than the track)."""
-        d, k, m = obs.detection, obs.intrinsics, self.model.border_margin
-        return d.u_min > m and d.v_min > m and d.u_max < k.width - 1 - m and d.v_max < k.height - 1 - m
+        """Whether every edge of the observation's box lies inside the image
+        (:meth:`_edges_inside`; a box the border cut says less than the track)."""
+        return bool(self._edges_inside(obs).all())
 
     @staticmethod
     def _sanitise(obs: Observation) -> Optional[Observation]:
@@ -562,10 +573,7 @@ class TargetTracker:
     def _detection_update(self, st: TrackState, obs: Observation) -> Tuple[Optional[TrackState], UpdateInfo]:
         k, det, mdl = obs.intrinsics, obs.detection, self.model
         z = np.array([det.u_min, det.v_min, det.u_max, det.v_max])
-        limit = np.array([0.0, 0.0, k.width - 1.0, k.height - 1.0])
-        inside = np.abs(z - limit) > mdl.border_margin + 0.5
-        inside[:2] &= z[:2] > mdl.border_margin - 0.5
-        inside[2:] &= z[2:] < limit[2:] - mdl.border_margin
+        inside = self._edges_inside(obs)
         # the predicted boxes at the prior: the first linearisation below, and for a cut box
         # where each edge's corner lies
         *prior_box, across = box_edges(st.xs[:, C], st.rotations, 0.5 * self.edge_m, obs.camera[0],

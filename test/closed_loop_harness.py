@@ -65,7 +65,7 @@ class RangeFusionEstimate:
     instead (its best box scoring >= 0.25, as range_fusion takes it; ~4× the wall time)."""
 
     def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False,
-                 orientation_max_std_rad: float = 0.03):
+                 orientation_max_std_rad: Optional[float] = None):
         from world_sweep import _true_box  # test-only detector stand-in
         # the estimate goes through range_fusion's message and the controller node's reading of it
         # (rclpy's message classes only: no graph)
@@ -88,7 +88,8 @@ class RangeFusionEstimate:
         self.pixel_std = pixel_std
         self.rng = np.random.default_rng(seed)
         self.last: Optional[TargetEstimate] = None
-        self.orientation_max_std_rad = orientation_max_std_rad
+        self.orientation_max_std_rad = load_controller_config().estimate.orientation_max_std_rad \
+            if orientation_max_std_rad is None else orientation_max_std_rad
 
     def __call__(self, world: ZeroGWorld, state, rng, noise_std) -> Optional[TargetEstimate]:
         t = state.time

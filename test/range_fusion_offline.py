@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
+import yaml
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -39,9 +40,10 @@ from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, Range  # noqa: 
 from procan_ros.bag_io import open_reader  # noqa: E402
 from procan_ros.detection_msg import msg_to_boxes  # noqa: E402
 from procan_ros.nodes.node_runtime import seconds_from_stamp  # noqa: E402
+from procan_ros.nodes.range_fusion import intrinsics_from_camera_info  # noqa: E402
 from procan_ros.sensor_poses import SensorPoses  # noqa: E402
-from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, Intrinsics, Observation,  # noqa: E402
-                                         SensorModel, TargetTracker)
+from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, Observation, SensorModel,  # noqa: E402
+                                         TargetTracker)
 
 TYPES = {"/joint_states": JointState, "/base/odom": Odometry, "/camera/camera_info": CameraInfo,
          "/laser/range": Range, "/detector/detections": PointCloud2, "/target/ground_truth": PoseStamped}
@@ -63,14 +65,11 @@ class Sample:
 
 
 def default_tracker(**overrides) -> TargetTracker:
-    """A tracker with the ``range_fusion`` node's default parameters, fields of
-    :class:`SensorModel` or :class:`TargetTracker` overridden by name."""
+    """A tracker with the ``range_fusion`` node's default parameters (those of
+    :class:`SensorModel` and :class:`TargetTracker`), fields of either overridden by name."""
     model_fields = {f.name for f in dataclasses.fields(SensorModel)}
-    model = SensorModel(pixel_std=2.0, laser_std=0.002, laser_clutter_prob=0.05, laser_miss_prob=0.02)
-    model = dataclasses.replace(model, **{k: v for k, v in overrides.items() if k in model_fields})
-    tracker = {"hypotheses": 1024, "seed": 0}
-    tracker.update({k: v for k, v in overrides.items() if k not in model_fields})
-    return TargetTracker(model=model, **tracker)
+    model = SensorModel(**{k: v for k, v in overrides.items() if k in model_fields})
+    return TargetTracker(model=model, **{k: v for k, v in overrides.items() if k not in model_fields})
 
 
 def attitude_error(estimated: np.ndarray, truth: np.ndarray) -> float:
@@ -98,8 +97,7 @@ def replay_range_fusion(bag_dir, tracker: Optional[TargetTracker] = None,
             p, q = msg.pose.pose.position, msg.pose.pose.orientation
             poses.add_base(t, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
         elif rec.topic == "/camera/camera_info":
-            k = list(msg.k)
-            intrinsics = Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
+            intrinsics = intrinsics_from_camera_info(msg) or intrinsics
         elif rec.topic == "/target/ground_truth":
             p, q = msg.pose.position, msg.pose.orientation
             truth = (np.array([p.x, p.y, p.z]), Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix())
@@ -157,25 +155,16 @@ def honesty(samples: Sequence[Sample], confident_rad: float = 0.05, wrong_rad: f
     }
 
 
-def _value(text: str):
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="a run's bag directory (RUN_DIR/bag)")
     ap.add_argument("--until", type=float, default=math.inf, help="stop at this stamp (s; e.g. the capture)")
     ap.add_argument("--print", action="store_true", help="print every sample")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="a TargetTracker or SensorModel field")
+                    help="a TargetTracker or SensorModel field (the value YAML)")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
-    tracker = default_tracker(**{k: _value(v) for k, v in overrides.items()})
+    tracker = default_tracker(**{k: yaml.safe_load(v) for k, v in overrides.items()})
     samples: List[Sample] = []
     for s in replay_range_fusion(args.bag, tracker, args.until):
         samples.append(s)

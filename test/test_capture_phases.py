@@ -754,7 +754,6 @@ def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatc
     assert c._reposition_goal(q, on_the_way, False) is None
 
 
-
 def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller):
     """The light base's scan (scan.light_waypoints) rises first; exp2's cube, found from up there
     with no plan, is 2.3 cm into the straight line back to the stowed fold. The way back then goes
@@ -784,6 +783,7 @@ def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller
     rates, info = c._reposition(inp, q)
     assert info.get("repositioning") and np.allclose(np.sign(rates[3:5]), np.sign(c.reposition_vias[0][3:5] - joints[3:5]))
     assert controller.scan_waypoints == CFG.scan.waypoints     # the heavy base: the front sweep first
+
 
 LIGHT = ROBOT.base_mass("light")
 EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front

@@ -51,6 +51,16 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 UNKNOWN_ORIENTATION_VAR = 1e6
 
 
+def intrinsics_from_camera_info(msg: CameraInfo) -> Optional[Intrinsics]:
+    """The pinhole intrinsics of a CameraInfo (K: fx, fy, cx, cy; width, height), or None for
+    one with a malformed or non-finite K or no image size."""
+    k = list(msg.k)
+    if len(k) != 9 or not all(math.isfinite(x) for x in k) or k[0] <= 0 or k[4] <= 0 \
+            or msg.width == 0 or msg.height == 0:
+        return None
+    return Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
+
+
 class RangeFusionNode(Node):
     def __init__(self):
         super().__init__("range_fusion")
@@ -129,11 +139,7 @@ class RangeFusionNode(Node):
 
     # --- inputs -------------------------------------------------------------------------------
     def _on_camera_info(self, msg: CameraInfo) -> None:
-        k = list(msg.k)
-        if len(k) != 9 or not all(math.isfinite(x) for x in k) or k[0] <= 0 or k[4] <= 0 \
-                or msg.width == 0 or msg.height == 0:
-            return
-        self.intrinsics = Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
+        self.intrinsics = intrinsics_from_camera_info(msg) or self.intrinsics
 
     def _on_detections(self, msg: PointCloud2) -> None:
         self.counts["detections"] += 1
