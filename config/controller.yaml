@@ -73,6 +73,8 @@ common:
     # 1-3; the laser's first hits on a cube 0.22 m away), so the plan took a tilted cube: no
     # feasible approach (seed 2) or a servo leg into the cube (seed 3, 10 contacts); exp5_1's
     # re-plan took one 9° off at σ 0.03-0.047. Every estimate measured below 0.03 was within 3°.
+    # With range fusion's two clouds (clouds: 2, not the default) 0.05 was tried again: exp1
+    # re-planned for a 2.8 cm shift at 14.4 s and aborted after 2 contacts (docs/experiments-log.md).
     orientation_max_std_rad: 0.03
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 

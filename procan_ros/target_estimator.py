@@ -21,7 +21,11 @@ with 1 px noise pin the orientation down far more finely than 1024 hypotheses (~
 the cube's symmetries) sample it, and with each hypothesis taken as exact the few that fit best
 took all the weight and published a confident, centimetres-off centre (size only). A systematic
 resample with a small rotation jitter keeps the cloud alive; the jitter is seeded from the
-stamp, so re-filtering the same measurements gives bit-identical results.
+stamp, so re-filtering the same measurements gives bit-identical results. With ``clouds`` > 1 the
+hypotheses are that many independent clouds (equal blocks, each keeping 1/``clouds`` of the
+weight and resampled from its own hypotheses): one thin cloud can collapse onto a wrong point of
+an ambiguity by the luck of its draw, and where the clouds disagree the published mixture's
+covariance says so.
 
 Measurements (:class:`Observation`): a detection box (edges touching the image border are
 dropped, and so are a cut box's edges that the border made: the box is the extent of the
@@ -270,9 +274,19 @@ class UpdateInfo:
 _LIKELIHOOD_FLOOR = 1e-300   # a laser reading's likelihood per hypothesis is at least this
 
 
-def _normalise(log_w: np.ndarray) -> np.ndarray:
-    m = np.max(log_w)
-    return log_w - (m + math.log(np.sum(np.exp(log_w - m))))
+def _normalise(log_w: np.ndarray, clouds: int = 1, prior: Optional[np.ndarray] = None) -> np.ndarray:
+    """Normalised log weights. With ``clouds`` > 1 the hypotheses are that many equal blocks (the
+    independent clouds) and each block is normalised to 1/``clouds``; a block no hypothesis of
+    which is possible (all −inf) keeps its ``prior`` weights."""
+    blocks = log_w.reshape(clouds, -1)
+    m = np.max(blocks, axis=1, keepdims=True)
+    dead = ~np.isfinite(m[:, 0])
+    if np.any(dead) and prior is not None:
+        blocks = np.where(dead[:, None], prior.reshape(clouds, -1), blocks)
+        m = np.max(blocks, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        out = blocks - (m + np.log(np.sum(np.exp(blocks - m), axis=1, keepdims=True))) - math.log(clouds)
+    return out.reshape(-1)
 
 
 def _collapse(w: np.ndarray, xk: np.ndarray, pk: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -336,8 +350,9 @@ class TargetTracker:
     laser_keeps_track: bool = True   # a laser reading explained by the cube (P > 0.9) keeps the track alive
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
-    hypotheses: int = 1024           # orientation hypotheses kept while tracking
-    initial_hypotheses: int = 8192   # drawn at track start (the first resample thins them)
+    hypotheses: int = 1024           # orientation hypotheses kept while tracking (per cloud)
+    initial_hypotheses: int = 8192   # drawn at track start (per cloud; the first resample thins them)
+    clouds: int = 1                  # independent clouds of hypotheses, each weighted 1/clouds (their disagreement enters the covariance)
     initial_updates: int = 2         # ... at the latest after this many observations (each costs ~8×)
     resample_ess: float = 0.5        # resample when the effective sample size drops below this fraction
     jitter_rad: float = 0.01         # rotation jitter of resampled hypotheses (rad)
@@ -538,10 +553,11 @@ class TargetTracker:
         p[C, C] = 4.0 * m.covariance  # σ × 2: the same detection is applied again below
         p[V, V] = np.eye(3) * self.initial_velocity_std ** 2
         p[TH, TH] = np.eye(3) * self.orientation_std_rad ** 2
+        k = int(self.clouds)
         if self.initial_rotations is not None:
-            rot = np.array(self.initial_rotations, dtype=float).reshape(-1, 3, 3)
+            rot = np.tile(np.array(self.initial_rotations, dtype=float).reshape(-1, 3, 3), (k, 1, 1))
         else:
-            rot = Rotation.random(int(max(self.initial_hypotheses, self.hypotheses)),
+            rot = Rotation.random(k * int(max(self.initial_hypotheses, self.hypotheses)),
                                   random_state=self._rng(0.0, 2)).as_matrix()
         n = len(rot)
         x = np.concatenate([m.position, np.zeros(6)])  # centre, δθ = 0, velocity 0
@@ -619,7 +635,7 @@ class TargetTracker:
         best = float(np.min(np.where(valid & plausible, d2, np.inf)))
         if not best <= chi2.ppf(self.gate_prob, len(a)):
             return None, UpdateInfo(False, "gated out", d2=best)
-        log_w = _normalise(st.log_w + self.weight_tempering * loglik)
+        log_w = _normalise(st.log_w + self.weight_tempering * loglik, self.clouds, st.log_w)
         return _fold(TrackState(st.stamp, xk, pk, st.rotations, log_w, st.updates)), UpdateInfo(True, d2=best)
 
     def _laser_update(self, st: TrackState, obs: Observation) -> Tuple[TrackState, float]:
@@ -633,7 +649,7 @@ class TargetTracker:
         if not math.isfinite(reading):
             # floored: with laser_miss_prob 0 a no-return on every hypothesis would weigh them all 0
             lik = np.maximum(np.where(hit, mdl.laser_miss_prob, 1.0), _LIKELIHOOD_FLOOR)
-            log_w = _normalise(st.log_w + np.log(lik))
+            log_w = _normalise(st.log_w + np.log(lik), self.clouds, st.log_w)
             return TrackState(st.stamp, st.xs, st.ps, st.rotations, log_w, st.updates), 0.0
         safe = np.where(hit, dist, reading)
         xk, pk, loglik, _ = _kalman_batch(st.xs, st.ps, safe[:, None], jac[:, None, :], np.array([reading]),
@@ -648,24 +664,31 @@ class TargetTracker:
         xm = st.xs + rho[:, None] * dx                      # mixture of "from the cube" and "clutter"
         pm = rho[:, None, None] * pk + (1 - rho)[:, None, None] * st.ps \
             + (rho * (1 - rho))[:, None, None] * np.einsum("ni,nj->nij", dx, dx)
-        log_w = _normalise(st.log_w + np.log(lik))
+        log_w = _normalise(st.log_w + np.log(lik), self.clouds, st.log_w)
         return _fold(TrackState(st.stamp, xm, pm, st.rotations, log_w, st.updates)), float(np.exp(log_w) @ rho)
 
     def _resample(self, st: TrackState) -> TrackState:
-        w = np.exp(st.log_w)
-        n = int(self.hypotheses)
-        ess = 1.0 / np.sum(w ** 2)
-        thin = len(w) > n and (ess < n or st.updates >= self.initial_updates)
-        if ess >= self.resample_ess * min(n, len(w)) and not thin:
+        """Systematic resample of each cloud to ``hypotheses`` (with a rotation jitter) when one
+        cloud's effective sample size is below ``resample_ess`` of its size, or to thin the
+        initial draw."""
+        k, n = int(self.clouds), int(self.hypotheses)
+        w = np.exp(st.log_w).reshape(k, -1) * k     # each cloud's weights, summing to 1
+        size = w.shape[1]
+        ess = 1.0 / np.sum(w ** 2, axis=1)
+        thin = size > n and (np.min(ess) < n or st.updates >= self.initial_updates)
+        if np.min(ess) >= self.resample_ess * min(n, size) and not thin:
             return st
         rng = self._rng(st.stamp, 3)
-        positions = (rng.random() + np.arange(n)) / n
-        idx = np.minimum(np.searchsorted(np.cumsum(w), positions), len(w) - 1)
-        jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (n, 3))).as_matrix()
+        idx = np.empty(k * n, dtype=int)
+        for c in range(k):
+            positions = (rng.random() + np.arange(n)) / n
+            idx[c * n:(c + 1) * n] = c * size + np.minimum(np.searchsorted(np.cumsum(w[c]), positions), size - 1)
+        jitter = Rotation.from_rotvec(rng.normal(0.0, self.jitter_rad, (k * n, 3))).as_matrix()
         ps = st.ps[idx]  # (a copy)
         if self.orientation_std_rad > 0:
             ps[:, TH, TH] += np.eye(3) * self.jitter_rad ** 2  # the jitter is orientation noise
-        return TrackState(st.stamp, st.xs[idx], ps, st.rotations[idx] @ jitter, np.full(n, -math.log(n)), st.updates)
+        return TrackState(st.stamp, st.xs[idx], ps, st.rotations[idx] @ jitter, np.full(k * n, -math.log(k * n)),
+                          st.updates)
 
     # --- history ------------------------------------------------------------------------------
     def _refilter(self, idx: int, new: Observation) -> UpdateInfo:

@@ -48,7 +48,7 @@ def scene(n=120):
 
 def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.range_fusion", "--ros-args",
-                             "-p", "hypotheses:=256"], env=ros_environment,
+                             "-p", "hypotheses:=256", "-p", "clouds:=2"], env=ros_environment,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -63,15 +63,17 @@ def test_size_only_covariance_is_honest_in_the_world(size_only_rows):
     assert np.mean(size_only_rows[:, 2]) < 7.81  # no run of huge misses hidden by the fraction
 
 
-def test_exact_orientation_hypotheses_are_overconfident_without_the_laser():
+def test_exact_orientation_hypotheses_are_overconfident_in_one_cloud_without_the_laser():
     """The failure the orientation corrections fix (and the check above catches): with each
     hypothesis' orientation taken as exact, the box edges (1 px) pin the orientation down far more
     finely than 1024 hypotheses sample it (~5° apart), the few best-fitting ones take the weight
-    and their confident centres are off — the 95 % ellipsoid misses the truth most of the time."""
+    and their confident centres are off — in one cloud the 95 % ellipsoid misses the truth most of
+    the time. Two independent clouds (``clouds=2``) settle on different few, and their
+    disagreement in the covariance covers the truth again."""
     samples = run_sweep(seed=1, **SWEEP_2)
-    rows = evaluate(samples, TargetTracker(model=SensorModel(pixel_std=1.0, use_laser=False),
-                                           orientation_std_rad=0.0))
-    assert covered(rows) < 0.9
+    exact = dict(model=SensorModel(pixel_std=1.0, use_laser=False), orientation_std_rad=0.0)
+    assert covered(evaluate(samples, TargetTracker(clouds=1, **exact))) < 0.9
+    assert covered(evaluate(samples, TargetTracker(clouds=2, **exact))) >= 0.9
 
 
 @pytest.fixture(scope="module")

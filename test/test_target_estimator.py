@@ -395,3 +395,24 @@ def test_zero_clutter_and_miss_probabilities_keep_the_track_finite():
         assert np.all(np.isfinite(x)), (t, x)
         errors.append(np.linalg.norm(x[:3] - truth))
     assert rms(np.array(errors[40:])) < 0.01
+
+
+def test_each_cloud_keeps_its_share_of_the_weight():
+    """Two clouds are two filters: after every update each cloud's weights sum to 1/2, so neither
+    takes the other's weight (their disagreement stays in the covariance)."""
+    tracker = TargetTracker(hypotheses=64, initial_hypotheses=256, clouds=2)
+    for obs in observations(sweep(np.random.default_rng(3), n=40)):
+        tracker.add(obs)
+        w = np.exp(tracker.state.log_w).reshape(2, -1)
+        assert w.shape[1] in (64, 256)
+        assert np.allclose(w.sum(axis=1), 0.5)
+
+
+def test_a_cloud_no_hypothesis_of_which_fits_keeps_its_weights():
+    from procan_ros.target_estimator import _normalise
+    prior = np.log(np.array([0.1, 0.15, 0.05, 0.2, 0.3, 0.2]))
+    new = _normalise(np.array([-np.inf, -np.inf, -np.inf, 1.0, 2.0, 3.0]), 2, prior)
+    w = np.exp(new)
+    assert np.allclose(w[:3], np.array([0.1, 0.15, 0.05]) / 0.3 / 2)
+    assert np.allclose(w[3:] / w[3:].sum(), np.exp([1.0, 2.0, 3.0]) / np.exp([1.0, 2.0, 3.0]).sum())
+    assert np.isclose(w.sum(), 1.0)

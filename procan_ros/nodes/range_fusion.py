@@ -74,11 +74,14 @@ class RangeFusionNode(Node):
                 "laser_miss_prob", 0.02, "probability of no return although the beam is on the CubeSat")),
             use_size=bool(p("use_size", True, "use the box edges (apparent size); false: box centre only")),
             use_laser=bool(p("use_laser", True, "use the laser range")))
-        hyp = int(p("hypotheses", 1024, "orientation hypotheses kept while tracking"))
+        hyp = int(p("hypotheses", 1024, "orientation hypotheses kept while tracking, per cloud"))
         if hyp < 1:
             raise ParameterError("hypotheses", f"must be >= 1, got {hyp}")
+        clouds = int(p("clouds", 1, "independent clouds of orientation hypotheses (their disagreement enters the covariance)"))
+        if clouds < 1:
+            raise ParameterError("clouds", f"must be >= 1, got {clouds}")
         self.tracker = TargetTracker(
-            model=model, hypotheses=hyp,
+            model=model, hypotheses=hyp, clouds=clouds,
             lost_timeout=positive("lost_timeout_s", p("lost_timeout_s", 2.0, "track lost after this long without a detection (s)")),
             laser_keeps_track=bool(p("laser_keeps_track", True, "a laser reading on the cube also keeps the track alive")),
             history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
