@@ -84,13 +84,19 @@ class SensorPoses:
             return None
         return min(self._joints.times[-1], self._base.times[-1])
 
-    def poses(self, t: float) -> Tuple[str, Optional[Dict[str, Pose]]]:
-        """("ok", {frame: (position, rotation)}) in ``world``, or ("pending"/"stale", None)."""
+    def configuration(self, t: float) -> Tuple[str, Optional[np.ndarray]]:
+        """("ok", the free-flyer configuration (13,) in ``world`` at t), or ("pending"/"stale", None)."""
         s1, joints = self._joints.at(t, self.max_gap)
         s2, base = self._base.at(t, self.max_gap)
         if s1 != "ok" or s2 != "ok":
             return ("stale" if "stale" in (s1, s2) else "pending"), None
-        q = dynamics.configuration(base[:3], base[3:], joints)
+        return "ok", dynamics.configuration(base[:3], base[3:], joints)
+
+    def poses(self, t: float) -> Tuple[str, Optional[Dict[str, Pose]]]:
+        """("ok", {frame: (position, rotation)}) in ``world``, or ("pending"/"stale", None)."""
+        status, q = self.configuration(t)
+        if status != "ok":
+            return status, None
         out = {}
         for frame in self.frames:
             se3 = dynamics.frame_pose(self.model, self.data, q, frame)

@@ -30,7 +30,8 @@ covariance says so.
 Measurements (:class:`Observation`): a detection box (edges touching the image border are
 dropped, and so are a cut box's edges that the border made: the box is the extent of the
 silhouette clipped to the image, so an edge inside the image is the silhouette's own only where
-the corner that makes it lies inside too), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
+the corner that makes it lies inside too; and so are the edges ``Observation.occluded`` marks,
+next to the robot's own image: :mod:`procan_ros.self_occlusion`), a laser reading (finite: from the cube with probability ``1 − laser_clutter_prob``,
 else clutter; +inf: no return; NaN: a dropout, no information), or both. Modes: ``use_size``
 (all box edges: bearing and apparent size) and ``use_laser``; without ``use_size`` only the box
 centre is used (bearing). Outliers (a false-positive box) fail a χ² gate on the best hypothesis.
@@ -147,12 +148,13 @@ def size_range(det: Detection, k: Intrinsics) -> Tuple[float, float]:
 
 
 def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, laser_range: Optional[float],
-                       model: SensorModel = SensorModel()) -> Optional[Measurement]:
+                       model: SensorModel = SensorModel(), cut: Optional[bool] = None) -> Optional[Measurement]:
     """Fuse one detection (and the laser reading of the same instant, if any) into a 3D point.
 
     ``cam_pose``/``laser_pose``: (position, rotation) of ``camera_optical``/``laser`` in world.
     Returns None for a box cut by the image border (its size then says nothing about range and
-    its centre is biased) when no laser reading confirms it.
+    its centre is biased) when no laser reading confirms it; ``cut``: whether the box is cut
+    (default: whether it touches the image border; a box the robot's own body cuts is cut too).
     """
     cam_p, cam_r = cam_pose
     ray_cam = k.ray(*det.centre)
@@ -169,7 +171,7 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
         if uv is not None and det.contains(uv) and consistent:
             source, r_centre = "laser", candidate
             s_range = math.hypot(model.laser_std, HALF_DEPTH_STD)
-    if source == "size" and det.touches_border(k):
+    if source == "size" and (det.touches_border(k) if cut is None else cut):
         return None
     p_cam = ray_cam * r_centre
     # covariance in a frame with z along the ray: lateral from pixel noise, depth from the range
@@ -201,6 +203,7 @@ class Observation:
     detection: Optional[Detection] = None
     laser: Optional[Pose] = None
     laser_range: Optional[float] = None
+    occluded: Optional[np.ndarray] = None  # (4,) bool: box edges next to the robot's own image (procan_ros/self_occlusion.py)
 
 
 @dataclass
@@ -492,6 +495,8 @@ class TargetTracker:
         inside = np.abs(z - limit) > margin + 0.5
         inside[:2] &= z[:2] > margin - 0.5
         inside[2:] &= z[2:] < limit[2:] - margin
+        if obs.occluded is not None:
+            inside &= ~np.asarray(obs.occluded, dtype=bool)   # the robot's own body made them
         return inside
 
     def _whole_box(self, obs: Observation) -> bool:
@@ -545,8 +550,9 @@ class TargetTracker:
     def _start(self, obs: Observation) -> Optional[TrackState]:
         if obs.detection is None:
             return None
+        cut = obs.detection.touches_border(obs.intrinsics) or bool(obs.occluded is not None and np.any(obs.occluded))
         m = centre_measurement(obs.detection, obs.intrinsics, obs.camera, obs.laser,
-                               obs.laser_range if self.model.use_laser else None, self.model)
+                               obs.laser_range if self.model.use_laser else None, self.model, cut=cut)
         if m is None:
             return None
         p = np.zeros((STATE, STATE))

@@ -41,6 +41,7 @@ from procan_ros.bag_io import open_reader  # noqa: E402
 from procan_ros.detection_msg import msg_to_boxes  # noqa: E402
 from procan_ros.nodes.node_runtime import seconds_from_stamp  # noqa: E402
 from procan_ros.nodes.range_fusion import intrinsics_from_camera_info  # noqa: E402
+from procan_ros.self_occlusion import SelfOcclusion  # noqa: E402
 from procan_ros.sensor_poses import SensorPoses  # noqa: E402
 from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, Observation, SensorModel,  # noqa: E402
                                          TargetTracker)
@@ -80,11 +81,13 @@ def attitude_error(estimated: np.ndarray, truth: np.ndarray) -> float:
 
 
 def replay_range_fusion(bag_dir, tracker: Optional[TargetTracker] = None,
-                        until: float = math.inf) -> Iterator[Sample]:
+                        until: float = math.inf, self_occlusion_margin_px: float = 0.0) -> Iterator[Sample]:
     """:class:`Sample` of every measurement the re-filter applies up to ``until`` (s) while the
-    truth is known."""
+    truth is known; ``self_occlusion_margin_px`` > 0: box edges that near the robot's own image
+    are not the cube's (the node's parameter of that name)."""
     tracker = default_tracker() if tracker is None else tracker
     poses = SensorPoses()
+    self_occlusion = SelfOcclusion(poses.model) if self_occlusion_margin_px > 0 else None
     intrinsics, truth, pending = None, None, []
     for rec in open_reader(bag_dir).messages(list(TYPES)):
         msg = deserialize_message(rec.data, TYPES[rec.topic])
@@ -117,8 +120,13 @@ def replay_range_fusion(bag_dir, tracker: Optional[TargetTracker] = None,
             if status != "ok" or intrinsics is None:
                 continue
             cam, laser = at["camera_optical"], at["laser"]
-            obs = Observation(stamp, intrinsics, cam, detection=payload, laser=laser) if kind == "detection" \
-                else Observation(stamp, intrinsics, cam, laser=laser, laser_range=payload)
+            occluded = None
+            if kind == "detection" and self_occlusion is not None:
+                occluded = self_occlusion.edges(poses.configuration(stamp)[1], cam, intrinsics,
+                                                (payload.u_min, payload.v_min, payload.u_max, payload.v_max),
+                                                self_occlusion_margin_px)
+            obs = Observation(stamp, intrinsics, cam, detection=payload, laser=laser, occluded=occluded) \
+                if kind == "detection" else Observation(stamp, intrinsics, cam, laser=laser, laser_range=payload)
             accepted = tracker.add(obs)
             est = tracker.published()
             if est is None or truth is None:
@@ -160,13 +168,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("bag", help="a run's bag directory (RUN_DIR/bag)")
     ap.add_argument("--until", type=float, default=math.inf, help="stop at this stamp (s; e.g. the capture)")
     ap.add_argument("--print", action="store_true", help="print every sample")
+    ap.add_argument("--self-occlusion-margin-px", type=float, default=0.0,
+                    help="box edges this near the robot's own image are dropped (0: off, the node's default)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a TargetTracker or SensorModel field (the value YAML)")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
     tracker = default_tracker(**{k: yaml.safe_load(v) for k, v in overrides.items()})
     samples: List[Sample] = []
-    for s in replay_range_fusion(args.bag, tracker, args.until):
+    for s in replay_range_fusion(args.bag, tracker, args.until, args.self_occlusion_margin_px):
         samples.append(s)
         if args.print:
             rng = "" if s.laser_range is None else f" {s.laser_range:.3f} m"

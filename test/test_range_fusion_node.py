@@ -48,7 +48,8 @@ def scene(n=120):
 
 def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     proc = subprocess.Popen([sys.executable, "-m", "procan_ros.nodes.range_fusion", "--ros-args",
-                             "-p", "hypotheses:=256", "-p", "clouds:=2"], env=ros_environment,
+                             "-p", "hypotheses:=256", "-p", "clouds:=2", "-p", "self_occlusion_margin_px:=4.0"],
+                            env=ros_environment,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -156,6 +157,7 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     assert counts["detections_malformed"] == "1", counts
     assert counts["laser_dropouts"] == "1" and counts["laser_out_of_range"] == "1", counts
     assert counts["joint_states_rejected"] == "1", counts
+    assert "box_edges_self_occluded" in counts, counts   # the self-occlusion count is published
     assert int(counts["laser_used"]) > 10, counts
     assert len(tracked) >= 20
     assert held[:2] == (0, "HELD") and held[2] >= 20, held        # nothing published while held

@@ -1,5 +1,6 @@
 """The range-fusion estimator on synthetic measurements with known truth (no ROS, no world)."""
 import itertools
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -416,3 +417,31 @@ def test_a_cloud_no_hypothesis_of_which_fits_keeps_its_weights():
     assert np.allclose(w[:3], np.array([0.1, 0.15, 0.05]) / 0.3 / 2)
     assert np.allclose(w[3:] / w[3:].sum(), np.exp([1.0, 2.0, 3.0]) / np.exp([1.0, 2.0, 3.0]).sum())
     assert np.isclose(w.sum(), 1.0)
+
+
+def test_box_edges_the_robot_occludes_are_not_taken_for_the_silhouette():
+    """From frame 40 on, every box reaches 60 px over something left of the cube (the robot's own
+    body, close in): flagged as occluded (``Observation.occluded``, procan_ros/self_occlusion.py),
+    the tracker leaves that edge out and stays on the cube; taken as the silhouette's, it is pulled
+    off (or gates the boxes out)."""
+    data = sweep(np.random.default_rng(4), n=120)
+    obs = observations(data)
+    for i in range(40, len(obs)):
+        o = obs[i]
+        d = o.detection
+        reached = Detection(d.stamp, d.u_min - 60.0, d.v_min, d.u_max, d.v_max)
+        obs[i] = Observation(o.stamp, K, o.camera, reached, o.laser, o.laser_range)
+    flagged = [replace(o, occluded=np.array([True, False, False, False])) if i >= 40 else o
+               for i, o in enumerate(obs)]
+
+    def late_errors(observations_):
+        tracker, errors = TargetTracker(), []
+        for (t, truth, _), o in zip(data, observations_):
+            tracker.add(o)
+            if t >= data[60][0] and tracker.tracking(t):
+                errors.append(np.linalg.norm(tracker.estimate().x[:3] - truth))
+        return np.array(errors)
+
+    ok, off = late_errors(flagged), late_errors(obs)
+    assert len(ok) > 50 and rms(ok) < 0.005
+    assert len(off) < 30 or rms(off) > 0.01

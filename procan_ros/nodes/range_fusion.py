@@ -42,6 +42,7 @@ from procan_ros.detection_msg import msg_to_boxes
 from procan_ros.nodes.node_runtime import (ParameterError, declare, positive, probability, run,
                                           seconds_from_stamp, stamp_from_seconds)
 from procan_ros.robot_config import JOINT_NAMES
+from procan_ros.self_occlusion import SelfOcclusion
 from procan_ros.sensor_poses import SensorPoses
 from procan_ros.target_estimator import Detection, Intrinsics, Observation, SensorModel, TargetTracker
 
@@ -98,6 +99,10 @@ class RangeFusionNode(Node):
             max_gap=positive("max_state_gap_s", p("max_state_gap_s", 0.05, "largest gap of robot state interpolated (s)")),
             horizon=positive("state_buffer_s", p("state_buffer_s", 3.0, "robot state kept (s)")))
         self.max_wait = positive("max_wait_s", p("max_wait_s", 0.5, "how long (stamp time) a measurement waits for its robot state (s)"))
+        self.occlusion_margin = positive("self_occlusion_margin_px", p(
+            "self_occlusion_margin_px", 0.0,
+            "box edges this near the robot's own image are not the CubeSat's (px; 0: off)"), True)
+        self.self_occlusion = SelfOcclusion(self.poses.model) if self.occlusion_margin > 0 else None
         self.intrinsics: Optional[Intrinsics] = None
         self.image_stamp = -1.0  # newest camera frame whose detections are done with (s)
         self.laser_stamp = -1.0  # newest laser reading done with (s)
@@ -105,7 +110,8 @@ class RangeFusionNode(Node):
         self.counts = {k: 0 for k in ("detections", "no_detection", "detections_before_camera_info",
                                       "detections_malformed", "laser_readings", "laser_dropouts",
                                       "laser_out_of_range", "joint_states_rejected", "odom_rejected",
-                                      "stale_state", "estimates_published", "measurements_while_held")}
+                                      "stale_state", "estimates_published", "measurements_while_held",
+                                      "box_edges_self_occluded")}
         self.held = False   # /tool/captured: the CubeSat is in the cage, nothing to track
         self.latency_s: List[float] = []
         self._last_warn = {}
@@ -245,8 +251,14 @@ class RangeFusionNode(Node):
         if self.held:
             self.counts["measurements_while_held"] += 1
         else:
-            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las) if kind == "detection" \
-                else Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
+            occluded = None
+            if kind == "detection" and self.self_occlusion is not None:
+                occluded = self.self_occlusion.edges(self.poses.configuration(t)[1], cam, self.intrinsics,
+                                                     (payload.u_min, payload.v_min, payload.u_max, payload.v_max),
+                                                     self.occlusion_margin)
+                self.counts["box_edges_self_occluded"] += int(occluded.sum())
+            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las, occluded=occluded) \
+                if kind == "detection" else Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
             accepted = self.tracker.add(obs)
             info = self.tracker.last_info
             on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
