@@ -277,18 +277,17 @@ class UpdateInfo:
 _LIKELIHOOD_FLOOR = 1e-300   # a laser reading's likelihood per hypothesis is at least this
 
 
-def _normalise(log_w: np.ndarray, clouds: int = 1, prior: Optional[np.ndarray] = None) -> np.ndarray:
-    """Normalised log weights. With ``clouds`` > 1 the hypotheses are that many equal blocks (the
-    independent clouds) and each block is normalised to 1/``clouds``; a block no hypothesis of
-    which is possible (all −inf) keeps its ``prior`` weights."""
+def _normalise(log_w: np.ndarray, clouds: int, prior: np.ndarray) -> np.ndarray:
+    """Normalised log weights. The hypotheses are ``clouds`` equal blocks (the independent
+    clouds), each normalised to 1/``clouds``; a block no hypothesis of which is possible (all
+    −inf) keeps its ``prior`` (normalised) weights."""
     blocks = log_w.reshape(clouds, -1)
     m = np.max(blocks, axis=1, keepdims=True)
     dead = ~np.isfinite(m[:, 0])
-    if np.any(dead) and prior is not None:
+    if np.any(dead):
         blocks = np.where(dead[:, None], prior.reshape(clouds, -1), blocks)
         m = np.max(blocks, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore"):
-        out = blocks - (m + np.log(np.sum(np.exp(blocks - m), axis=1, keepdims=True))) - math.log(clouds)
+    out = blocks - (m + np.log(np.sum(np.exp(blocks - m), axis=1, keepdims=True))) - math.log(clouds)
     return out.reshape(-1)
 
 

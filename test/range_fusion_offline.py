@@ -40,10 +40,10 @@ from sensor_msgs.msg import CameraInfo, JointState, PointCloud2, Range  # noqa: 
 from procan_ros.bag_io import open_reader  # noqa: E402
 from procan_ros.detection_msg import msg_to_boxes  # noqa: E402
 from procan_ros.nodes.node_runtime import seconds_from_stamp  # noqa: E402
-from procan_ros.nodes.range_fusion import intrinsics_from_camera_info  # noqa: E402
+from procan_ros.nodes.range_fusion import intrinsics_from_camera_info, measurement_observation  # noqa: E402
 from procan_ros.self_occlusion import SelfOcclusion  # noqa: E402
 from procan_ros.sensor_poses import SensorPoses  # noqa: E402
-from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, Observation, SensorModel,  # noqa: E402
+from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, SensorModel,  # noqa: E402
                                          TargetTracker)
 
 TYPES = {"/joint_states": JointState, "/base/odom": Odometry, "/camera/camera_info": CameraInfo,
@@ -119,14 +119,8 @@ def replay_range_fusion(bag_dir, tracker: Optional[TargetTracker] = None,
                 continue
             if status != "ok" or intrinsics is None:
                 continue
-            cam, laser = at["camera_optical"], at["laser"]
-            occluded = None
-            if kind == "detection" and self_occlusion is not None:
-                occluded = self_occlusion.edges(poses.configuration(stamp)[1], cam, intrinsics,
-                                                (payload.u_min, payload.v_min, payload.u_max, payload.v_max),
-                                                self_occlusion_margin_px)
-            obs = Observation(stamp, intrinsics, cam, detection=payload, laser=laser, occluded=occluded) \
-                if kind == "detection" else Observation(stamp, intrinsics, cam, laser=laser, laser_range=payload)
+            obs = measurement_observation(kind, stamp, payload, intrinsics, at, poses, self_occlusion,
+                                          self_occlusion_margin_px)
             accepted = tracker.add(obs)
             est = tracker.published()
             if est is None or truth is None:

@@ -62,6 +62,23 @@ def intrinsics_from_camera_info(msg: CameraInfo) -> Optional[Intrinsics]:
     return Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
 
 
+def measurement_observation(kind: str, t: float, payload, intrinsics: Intrinsics, poses: dict,
+                            sensor_poses: SensorPoses, self_occlusion: Optional[SelfOcclusion] = None,
+                            margin_px: float = 0.0) -> Observation:
+    """The tracker's input for a measurement at ``t``: ``kind`` "detection" (``payload`` a
+    :class:`Detection`) or "laser" (``payload`` the range, m), with the sensor poses ``poses``
+    (:meth:`SensorPoses.poses` at ``t``); with ``self_occlusion``, a detection's box edges within
+    ``margin_px`` of the robot's own image are marked occluded."""
+    cam, las = poses["camera_optical"], poses["laser"]
+    if kind != "detection":
+        return Observation(t, intrinsics, cam, laser=las, laser_range=payload)
+    occluded = None
+    if self_occlusion is not None:
+        occluded = self_occlusion.edges(sensor_poses.configuration(t)[1], cam, intrinsics,
+                                        (payload.u_min, payload.v_min, payload.u_max, payload.v_max), margin_px)
+    return Observation(t, intrinsics, cam, detection=payload, laser=las, occluded=occluded)
+
+
 class RangeFusionNode(Node):
     def __init__(self):
         super().__init__("range_fusion")
@@ -247,18 +264,13 @@ class RangeFusionNode(Node):
         kind, t, payload, received = item
         if self.intrinsics is None:
             return
-        cam, las = poses["camera_optical"], poses["laser"]
         if self.held:
             self.counts["measurements_while_held"] += 1
         else:
-            occluded = None
-            if kind == "detection" and self.self_occlusion is not None:
-                occluded = self.self_occlusion.edges(self.poses.configuration(t)[1], cam, self.intrinsics,
-                                                     (payload.u_min, payload.v_min, payload.u_max, payload.v_max),
-                                                     self.occlusion_margin)
-                self.counts["box_edges_self_occluded"] += int(occluded.sum())
-            obs = Observation(t, self.intrinsics, cam, detection=payload, laser=las, occluded=occluded) \
-                if kind == "detection" else Observation(t, self.intrinsics, cam, laser=las, laser_range=payload)
+            obs = measurement_observation(kind, t, payload, self.intrinsics, poses, self.poses,
+                                          self.self_occlusion, self.occlusion_margin)
+            if obs.occluded is not None:
+                self.counts["box_edges_self_occluded"] += int(obs.occluded.sum())
             accepted = self.tracker.add(obs)
             info = self.tracker.last_info
             on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
