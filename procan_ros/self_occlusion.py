@@ -8,9 +8,9 @@ image is therefore not the cube's silhouette edge, just as an edge at the image 
 (:class:`procan_ros.target_estimator.TargetTracker` drops both).
 
 The robot's image is the union of its visual boxes (the URDF's, the ones the world renders),
-projected with the pinhole intrinsics: each box's 8 corners, the convex hull filled. A box the
-camera sits in (its housing) is left out; corners behind the camera are brought to ``near_m`` in
-front of it (the hull then over-covers: conservative).
+projected with the pinhole intrinsics: each box clipped to the half-space ``near_m`` in front of the
+camera (the renderer's near plane; what lies closer is not drawn), the convex hull of the clipped
+box's corners filled. A box the camera sits in (its housing) is left out.
 
 Frames and units: ``q`` the free-flyer configuration (13,) in ``world``; camera pose
 (position m, rotation) of ``camera_optical`` in ``world`` (z forward); pixels as in
@@ -28,6 +28,21 @@ import pinocchio as pin
 from procan_ros import dynamics as dyn
 
 _SIGNS = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))   # (8, 3) box corners
+_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8)
+          if np.count_nonzero(_SIGNS[a] != _SIGNS[b]) == 1]                # the box's 12 edges
+
+
+def clip_to_near_plane(corners: np.ndarray, near_m: float) -> np.ndarray:
+    """(n, 3) the corners of a convex box (``corners`` (8, 3), camera_optical, m; ordered as
+    ``_SIGNS``) cut by the plane z = ``near_m``: those in front of it and where the box's edges
+    cross it. Their convex hull is the part of the box in front of the plane."""
+    z = corners[:, 2]
+    kept = [corners[z >= near_m]]
+    for a, b in _EDGES:
+        if (z[a] >= near_m) != (z[b] >= near_m):
+            f = (near_m - z[a]) / (z[b] - z[a])
+            kept.append((corners[a] + f * (corners[b] - corners[a]))[None])
+    return np.concatenate(kept)
 
 
 class SelfOcclusion:
@@ -56,10 +71,10 @@ class SelfOcclusion:
             if np.all(np.abs(rot.T @ (cam_p - pos)) <= half):
                 continue                                   # the camera's own housing
             corners = (cam_r.T @ ((_SIGNS * half) @ rot.T + pos - cam_p).T).T   # (8, 3) camera_optical
-            if np.all(corners[:, 2] <= self.near_m):
-                continue                                   # all behind the camera
-            z = np.maximum(corners[:, 2], self.near_m)
-            uv = np.column_stack([k.fx * corners[:, 0] / z + k.cx, k.fy * corners[:, 1] / z + k.cy])
+            if np.all(corners[:, 2] < self.near_m):
+                continue                                   # all behind the near plane
+            front = clip_to_near_plane(corners, self.near_m)
+            uv = np.column_stack([k.fx * front[:, 0] / front[:, 2] + k.cx, k.fy * front[:, 1] / front[:, 2] + k.cy])
             uv = np.clip(uv, -4.0 * k.width, 5.0 * k.width)     # keep cv2's int32 arithmetic sane
             hull = cv2.convexHull(np.round(uv).astype(np.int32))
             cv2.fillConvexPoly(out, hull, 1)

@@ -1,9 +1,13 @@
 """The robot's own image (procan_ros/self_occlusion.py): its mask and the box edges next to it."""
 import numpy as np
+import pybullet
+import pytest
 
 from procan_ros import dynamics as dyn
-from procan_ros.self_occlusion import SelfOcclusion, occluded_edges
+from procan_ros.scenario import load_scenario
+from procan_ros.self_occlusion import _SIGNS, SelfOcclusion, clip_to_near_plane, occluded_edges
 from procan_ros.target_estimator import Intrinsics
+from procan_ros.world_sim import SPACE_RGB, ZeroGWorld
 
 K = Intrinsics(489.4, 489.4, 426.5, 240.0, 853, 480)
 
@@ -42,3 +46,51 @@ def test_the_mask_holds_what_the_camera_sees_of_the_robot():
     assert not mask[:40, 300:560].any()               # between the rods
     assert mask[-60:, :300].all()                     # the bus
     assert occ.edges(q, _camera(model, data, q), K, (380, 200, 470, 280), 4.0).tolist() == [False] * 4
+
+
+def test_a_box_cut_by_the_near_plane_keeps_only_its_part_in_front():
+    """A cube of half 0.05 m centred on the camera's plane, cut at z = 0.01: its four far corners
+    and the four points where its edges cross the plane, nothing behind it."""
+    corners = _SIGNS * 0.05
+    front = clip_to_near_plane(corners, 0.01)
+    assert front.shape == (8, 3) and np.all(front[:, 2] >= 0.01 - 1e-12)
+    assert sorted(np.round(front[:, 2], 6).tolist()) == [0.01] * 4 + [0.05] * 4
+    assert np.allclose(np.abs(front[:, :2]), 0.05)
+    assert clip_to_near_plane(corners + [0, 0, 1.0], 0.01).shape == (8, 3)   # all in front: as is
+
+
+# Configurations (free-flyer q) from whole-graph runs: exp5 at 7.48 s, link3 reaching from behind
+# the camera to 1.6 cm in front of it beside the lens (clamped to the near plane instead of cut,
+# its corners once masked the whole image); exp1 at 14.0 s, the base and link3 over most of the
+# image; the stowed fold.
+_SEEN_FROM = (
+    [0.0075, 0.0009, -0.0032, -0.0063, 0.1323, 0.0126, 0.9911, 0.0, 2.9974, 1.4145, 2.4851, 2.1691, -0.0044],
+    [0.0261, 0.0072, 0.0112, -0.1267, 0.6713, -0.0879, 0.7249, 0.0982, 2.6172, -1.8071, -1.6383, -1.05, -1.5275],
+    [0, 0, 0, 0, 0, 0, 1, 0.0, 2.6, 2.6, 1.5708, 0.0, 0.0],
+)
+
+
+@pytest.fixture(scope="module")
+def world_without_target():
+    scenario = load_scenario("exp5")
+    scenario.world["camera"]["pixel_noise_std"] = 0.0
+    world = ZeroGWorld(scenario)
+    pybullet.resetBasePositionAndOrientation(world.target, [5, 5, 5], [0, 0, 0, 1], physicsClientId=world.client)
+    yield world
+    world.close()
+
+
+@pytest.mark.parametrize("q", _SEEN_FROM, ids=["exp5 7.48 s", "exp1 14.0 s", "stowed"])
+def test_the_mask_is_what_the_world_renders_of_the_robot(world_without_target, q):
+    """Against the world's own image of the robot (the target moved away, no pixel noise): every
+    robot pixel is masked, and the mask reaches at most 3 % of the image beyond it (the hulls of
+    boxes drawn as thin rods, edge pixels)."""
+    world, q = world_without_target, np.asarray(q, dtype=float)
+    world.robot.reset(q[:3], q[3:7], q[7:])
+    robot = np.any(world.render() != np.array(SPACE_RGB, dtype=np.uint8), axis=2)
+    k = world.camera.k
+    mask = SelfOcclusion(dyn.build_model()).mask(
+        q, world.camera_pose(), Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], world.camera.width, world.camera.height))
+    assert robot.any()
+    assert (robot & ~mask).mean() < 0.001
+    assert (mask & ~robot).mean() < 0.03
