@@ -70,6 +70,23 @@ from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
 
 
+def fix_weight(filter_ratio: float, fix_var: float, estimate_var: float) -> float:
+    """The share (0..1) a new estimate takes in the controller's world-frame fix: the first-order
+    smoothing's ``min(1, dt / position_filter_s)`` (``filter_ratio``); where that would take it
+    whole (after a gap) and it is less certain than the fix (variances m², the fix's grown to
+    the estimate's stamp), twice its precision share instead (as certain: whole).
+
+    After a blind transit the smoothing alone took whatever came first: exp1 with the robot's
+    body masked re-started its track at 14.54 s on an estimate 7.7 cm off at σ 27 mm (the fix,
+    3.7 s old, 1.2 cm off at σ 4 mm); the fix went there, the estimates 2 mm off at σ 5 mm that
+    followed were held back as jumps from it, and the approach was re-planned for a 5.3 cm
+    shift."""
+    w = min(1.0, max(0.0, float(filter_ratio)))
+    if w < 1.0 or estimate_var <= fix_var:
+        return w
+    return 2.0 * float(fix_var) / (float(fix_var) + float(estimate_var))
+
+
 class Phase(str, Enum):
     SCAN = "SCAN"
     APPROACH = "APPROACH"
@@ -284,12 +301,16 @@ class CaptureController:
         if self.target_world is not None and self.fix_stamp is not None and stamp > self.fix_stamp:
             dt = stamp - self.fix_stamp
             predicted = self.target_world + self.target_velocity * dt
-            # first-order smoothing of the fix (noise at the TCP scale), and of its velocity
-            p_world = predicted + min(1.0, dt / est.position_filter_s) * (p_world - predicted)
+            # first-order smoothing of the fix (noise at the TCP scale; after a gap, by certainty)
+            prior_var = self.fix_var + (est.jump_growth_m_s * min(dt, est.max_extrapolation_s)) ** 2
+            w = fix_weight(dt / est.position_filter_s, prior_var, var)
+            p_world = predicted + w * (p_world - predicted)
             if math.sqrt(max(var, self.fix_var)) <= est.velocity_max_std_m:
                 raw = (p_world - self.target_world) / dt
                 alpha = min(1.0, dt / est.velocity_filter_s)
                 self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
+            if dt >= est.position_filter_s and var > prior_var:   # partly taken: so is its σ
+                var = (1 - w) * prior_var + w * var
         self.target_world = p_world
         self.fix_var = var
         self.fix_stamp = stamp

@@ -18,7 +18,7 @@ from scipy.optimize import least_squares
 from procan_ros import dynamics as dyn
 from procan_ros import rmrc
 from procan_ros.capture_phases import (CaptureController, ControlInput, Phase, TargetEstimate,
-                                       approach_axes, estimate_problem)
+                                       approach_axes, estimate_problem, fix_weight)
 from procan_ros.controller_config import load_controller_config
 from procan_ros.motion_planner import LEG_TOO_FAST, BackgroundPlanner, MotionPlanner, Plan
 from procan_ros.reach_bound import ReachBound
@@ -1265,3 +1265,28 @@ def test_a_planner_that_raises_ends_the_run_with_its_error(controller, monkeypat
             break
         out = c.step(_still_input(k * DT, STOWED, TARGET))
     assert out.phase == "ABORT" and "planner error (RuntimeError: boom)" in out.reason, out.reason
+
+
+def test_after_a_gap_the_fix_weighs_a_less_certain_estimate_by_its_certainty():
+    assert fix_weight(0.4, 2e-5, 8e-5) == pytest.approx(0.4)           # within the smoothing: as is
+    assert fix_weight(3.0, 2e-5, 2e-5) == 1.0                          # after a gap, as certain: whole
+    assert fix_weight(3.0, 8e-5, 2e-5) == 1.0                          # ... more certain: whole
+    assert fix_weight(3.0, 1.16e-4, 7.56e-4) == pytest.approx(0.266, abs=0.001)   # less: its share
+
+
+def test_a_track_restarted_on_a_stray_estimate_does_not_drag_the_fix():
+    """exp1 with the robot's body masked (whole graph, 14.54 s): after a 3.7 s blind transit the
+    track re-started 7.7 cm off at σ 27 mm, then came 11 mm off at σ 22 mm and within 4 mm at
+    σ 5-6 mm. Taken whole, the first dragged the fix, the good ones were held back as jumps from
+    it, and the approach was re-planned for a 5.3 cm shift. Weighed by certainty, the fix stays
+    near where it was and is on the cube (x 0.300 m) within 0.1 s, nothing held back."""
+    c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    fixes = [(10.72, 0.2885, 0.004), (10.80, 0.2880, 0.004), (14.54, 0.377, 0.0275), (14.56, 0.311, 0.022),
+             (14.60, 0.304, 0.006), (14.64, 0.3023, 0.005), (14.68, 0.3029, 0.005), (14.72, 0.3023, 0.0048)]
+    for t, x, sigma in fixes:
+        est = TargetEstimate(np.array([x, 0.0, 0.4]), np.eye(3) * sigma ** 2, t)
+        inp = ControlInput(t, STOWED, np.zeros(6), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), est)
+        assert c._update_estimate(inp, np.eye(3)) is None, t
+        if t == 14.54:
+            assert abs(c.target_world[0] - 0.288) < 0.03    # a quarter of the way (taken whole: 8.9 cm)
+    assert abs(c.target_world[0] - 0.300) < 0.006
