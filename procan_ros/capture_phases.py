@@ -54,6 +54,7 @@ The controller never sees ground truth.
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -583,8 +584,9 @@ class CaptureController:
     def _reposition_goal(self, q, target_world, captured: bool) -> Optional[np.ndarray]:
         """Where SCAN may take the arm to plan again (None: it may not): the straight line to
         :meth:`_look_goal`; where that line comes within ``approach.clearance_m`` of the cube,
-        the rise retraced (:attr:`reposition_vias`: the wrist to the pose's first, then the arm)
-        to ``scan.reposition_pose`` itself, from where the first scan goes on. Once a track; not
+        the rise retraced (:attr:`reposition_vias`: the wrist to the pose's first, all at once or,
+        where that comes too close, its joints one at a time; then the arm) to
+        ``scan.reposition_pose`` itself, from where the first scan goes on. Once a track; not
         when the arm is there already, when neither way clears the cube, or when it is not
         predicted to turn the base back."""
         if self.reposition_pose is None or self.repositioned:
@@ -595,9 +597,19 @@ class CaptureController:
             return None
         # the straight line; where it comes too close to the cube, the way the scan rose retraced:
         # the wrist back to the pose's first, then the arm (exp2's light base, found on the rise)
-        # (there the first scan goes on from the pose, its wrist sweep finds the target again)
-        retrace = [np.concatenate([q[7:10], self.reposition_pose[3:]])]
-        for vias, end in (([], goal), (retrace, self.reposition_pose.copy())):
+        # (there the first scan goes on from the pose, its wrist sweep finds the target again);
+        # where turning the whole wrist at once comes too close, its joints one at a time
+        # (exp2 with the body mask, found 0.26 s further up the rise: all at once 1.25 cm, j5
+        # first 1.85 cm)
+        pose = self.reposition_pose
+        ways = [([], goal), ([np.concatenate([q[7:10], pose[3:]])], pose.copy())]
+        for order in itertools.permutations(range(3, N_JOINTS)):
+            vias, joints = [], q[7:].copy()
+            for j in order[:-1]:
+                joints[j] = pose[j]
+                vias.append(joints.copy())
+            ways.append((vias + [np.concatenate([q[7:10], pose[3:]])], pose.copy()))
+        for vias, end in ways:
             there, _, clear, _ = self.motion_planner.simulate_path(q, vias + [end], limit, target_world,
                                                                    target_axes=self.target_axes)
             if clear >= self.cfg.approach.clearance_m and \

@@ -785,6 +785,30 @@ def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller
     assert controller.scan_waypoints == CFG.scan.waypoints     # the heavy base: the front sweep first
 
 
+def test_where_turning_the_whole_wrist_back_comes_too_close_its_joints_turn_one_at_a_time():
+    """exp2 with the body mask (whole graph, 7.64 s): found 0.26 s further up the rise, where the
+    straight line back clips the cube (−2.4 cm) and turning the whole wrist back first comes
+    1.25 cm from it (the run aborted: no feasible approach). j5 back first, then j4 and j6, then
+    the arm clears it by 1.85 cm and turns the base back from 0.94 rad."""
+    c = CaptureController(ROBOT, CFG, LIGHT, reach=ReachBound(0.0, 0.560, np.zeros(6), np.zeros(6), LIGHT))
+    base_q = np.array([-0.0643, 0.4495, 0.0012, 0.891])
+    q = dyn.configuration([0.0247, -0.0003, -0.0229], base_q / np.linalg.norm(base_q),
+                          [0.0, 2.9973, 0.5093, -0.5308, 1.0646, 0.0369])
+    cube = np.array([0.293, 0.0009, 0.4008])
+    whole_wrist = np.concatenate([q[7:10], STOWED[3:]])
+    _, _, close, _ = c.motion_planner.simulate_path(q, [whole_wrist, STOWED], ROBOT.velocity_limit, cube,
+                                                    target_axes=np.eye(3))
+    assert close < CFG.approach.clearance_m
+    goal = c._reposition_goal(q, cube, False)
+    assert goal is not None and np.allclose(goal, STOWED)
+    first = c.reposition_vias[0] - q[7:]
+    assert np.flatnonzero(np.abs(first) > 1e-9).tolist() == [4]          # j5 alone
+    there, _, clear, _ = c.motion_planner.simulate_path(q, c.reposition_vias + [goal], ROBOT.velocity_limit,
+                                                        cube, target_axes=np.eye(3))
+    assert clear >= CFG.approach.clearance_m
+    assert rmrc.base_rotation_angle(q) > 0.9 and rmrc.base_rotation_angle(there) < rmrc.base_rotation_angle(q)
+
+
 LIGHT = ROBOT.base_mass("light")
 EXP2_FOUND = np.array([0.0, 2.6, 2.6, 0.14, -0.84, 0.0])   # exp2's find pose: the stowed fold, wrist to the front
 

@@ -62,7 +62,7 @@ def test_a_box_cut_by_the_near_plane_keeps_only_its_part_in_front():
 # Configurations (free-flyer q) from whole-graph runs: exp5 at 7.48 s, link3 reaching from behind
 # the camera to 1.6 cm in front of it beside the lens (clamped to the near plane instead of cut,
 # its corners once masked the whole image); exp1 at 14.0 s, the base and link3 over most of the
-# image; the stowed fold.
+# image (hulls far beyond it); the stowed fold.
 _SEEN_FROM = (
     [0.0075, 0.0009, -0.0032, -0.0063, 0.1323, 0.0126, 0.9911, 0.0, 2.9974, 1.4145, 2.4851, 2.1691, -0.0044],
     [0.0261, 0.0072, 0.0112, -0.1267, 0.6713, -0.0879, 0.7249, 0.0982, 2.6172, -1.8071, -1.6383, -1.05, -1.5275],
@@ -83,8 +83,9 @@ def world_without_target():
 @pytest.mark.parametrize("q", _SEEN_FROM, ids=["exp5 7.48 s", "exp1 14.0 s", "stowed"])
 def test_the_mask_is_what_the_world_renders_of_the_robot(world_without_target, q):
     """Against the world's own image of the robot (the target moved away, no pixel noise): every
-    robot pixel is masked, and the mask reaches at most 3 % of the image beyond it (the hulls of
-    boxes drawn as thin rods, edge pixels)."""
+    robot pixel is masked, and the mask reaches at most 0.5 % of the image beyond it (edge
+    pixels; measured 0.09 %). Hulls reaching far out of the image are cut to a guard rectangle
+    around it: clamping their corners into it bent them (2.3 % beyond in exp1 at 14 s)."""
     world, q = world_without_target, np.asarray(q, dtype=float)
     world.robot.reset(q[:3], q[3:7], q[7:])
     robot = np.any(world.render() != np.array(SPACE_RGB, dtype=np.uint8), axis=2)
@@ -93,4 +94,4 @@ def test_the_mask_is_what_the_world_renders_of_the_robot(world_without_target, q
         q, world.camera_pose(), Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], world.camera.width, world.camera.height))
     assert robot.any()
     assert (robot & ~mask).mean() < 0.001
-    assert (mask & ~robot).mean() < 0.03
+    assert (mask & ~robot).mean() < 0.005
