@@ -77,6 +77,10 @@ def fix_weight(filter_ratio: float, fix_var: float, estimate_var: float) -> floa
     whole (after a gap) and it is less certain than the fix (variances m², the fix's grown to
     the estimate's stamp), twice its precision share instead (as certain: whole).
 
+    "After a gap" is one ``position_filter_s`` (0.1 s: a dropped camera frame or more; frames
+    come every 67 ms); estimates on schedule are smoothed as before, whatever their σ (weighing
+    them all by certainty slowed exp3 by 0.7 s and exp4 by 1.1 s, and exp1 seed 2 aborted).
+
     After a blind transit the smoothing alone took whatever came first: exp1 with the robot's
     body masked re-started its track at 14.54 s on an estimate 7.7 cm off at σ 27 mm (the fix,
     3.7 s old, 1.2 cm off at σ 4 mm); the fix went there, the estimates 2 mm off at σ 5 mm that
@@ -301,16 +305,20 @@ class CaptureController:
                 self.target_axes = rot @ pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
         if self.target_world is not None and self.fix_stamp is not None and stamp > self.fix_stamp:
             dt = stamp - self.fix_stamp
-            predicted = self.target_world + self.target_velocity * dt
+            # as _target_now: extrapolated for at most max_extrapolation_s (after a long gap the
+            # fix may keep most of its prediction, fix_weight)
+            reach = min(dt, est.max_extrapolation_s)
+            predicted = self.target_world + self.target_velocity * reach
             # first-order smoothing of the fix (noise at the TCP scale; after a gap, by certainty)
-            prior_var = self.fix_var + (est.jump_growth_m_s * min(dt, est.max_extrapolation_s)) ** 2
+            prior_var = self.fix_var + (est.jump_growth_m_s * reach) ** 2
+            smoothing = min(1.0, dt / est.position_filter_s)
             w = fix_weight(dt / est.position_filter_s, prior_var, var)
             p_world = predicted + w * (p_world - predicted)
             if math.sqrt(max(var, self.fix_var)) <= est.velocity_max_std_m:
                 raw = (p_world - self.target_world) / dt
                 alpha = min(1.0, dt / est.velocity_filter_s)
                 self.target_velocity = (1 - alpha) * self.target_velocity + alpha * raw
-            if dt >= est.position_filter_s and var > prior_var:   # partly taken: so is its σ
+            if w < smoothing:   # partly taken by its certainty: so is its σ
                 var = (1 - w) * prior_var + w * var
         self.target_world = p_world
         self.fix_var = var
@@ -603,7 +611,8 @@ class CaptureController:
         # first 1.85 cm)
         pose = self.reposition_pose
         ways = [([], goal), ([np.concatenate([q[7:10], pose[3:]])], pose.copy())]
-        for order in itertools.permutations(range(3, N_JOINTS)):
+        moving = [j for j in range(3, N_JOINTS) if abs(q[7 + j] - pose[j]) >= self.cfg.approach.via_tolerance_rad]
+        for order in itertools.permutations(moving) if len(moving) > 1 else ():
             vias, joints = [], q[7:].copy()
             for j in order[:-1]:
                 joints[j] = pose[j]

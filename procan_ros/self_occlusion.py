@@ -64,8 +64,9 @@ class SelfOcclusion:
         """(height, width) bool: pixels where the robot's own boxes are seen from ``camera``."""
         k = intrinsics
         out = np.zeros((k.height, k.width), dtype=np.uint8)
-        guard = 4.0 * max(k.width, k.height)   # px: a rectangle this far around the image
-        frame = np.array([[-guard, -guard], [guard, -guard], [guard, guard], [-guard, guard]], dtype=np.float32)
+        g = 4.0 * max(k.width, k.height)   # px: a guard rectangle this far around the image
+        lo, hi = np.array([-g, -g]), np.array([k.width + g, k.height + g])
+        frame = np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]], dtype=np.float32)
         pin.updateGeometryPlacements(self.model, self.data, self.geom, self.geom_data, np.asarray(q, dtype=float))
         cam_p, cam_r = np.asarray(camera[0], dtype=float), np.asarray(camera[1], dtype=float)
         for placement, half in zip(self.geom_data.oMg, self.half):
@@ -78,9 +79,9 @@ class SelfOcclusion:
             front = clip_to_near_plane(corners, self.near_m)
             uv = np.column_stack([k.fx * front[:, 0] / front[:, 2] + k.cx, k.fy * front[:, 1] / front[:, 2] + k.cy])
             hull = cv2.convexHull(uv.astype(np.float32))
-            if np.abs(hull).max() > guard:                  # keep cv2's int32 arithmetic sane:
-                _, hull = cv2.intersectConvexConvex(hull, frame)   # the part within the guard
-                if hull is None or len(hull) < 3:
+            if np.any(hull < lo) or np.any(hull > hi):        # keep cv2's int32 arithmetic sane:
+                area, hull = cv2.intersectConvexConvex(hull, frame)   # the part within the guard
+                if hull is None or len(hull) < 3 or not area > 0:
                     continue
             cv2.fillConvexPoly(out, np.round(hull).astype(np.int32), 1)
         return out.astype(bool)

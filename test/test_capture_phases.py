@@ -1302,8 +1302,9 @@ def test_a_track_restarted_on_a_stray_estimate_does_not_drag_the_fix():
     """exp1 with the robot's body masked (whole graph, 14.54 s): after a 3.7 s blind transit the
     track re-started 7.7 cm off at σ 27 mm, then came 11 mm off at σ 22 mm and within 4 mm at
     σ 5-6 mm. Taken whole, the first dragged the fix, the good ones were held back as jumps from
-    it, and the approach was re-planned for a 5.3 cm shift. Weighed by certainty, the fix stays
-    near where it was and is on the cube (x 0.300 m) within 0.1 s, nothing held back."""
+    it, and the approach was re-planned for a 5.3 cm shift. Weighed by certainty, the fix moves a
+    quarter of the way (2.3 of 8.9 cm) and is on the cube (x 0.300 m) within 0.2 s, nothing held
+    back."""
     c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
     fixes = [(10.72, 0.2885, 0.004), (10.80, 0.2880, 0.004), (14.54, 0.377, 0.0275), (14.56, 0.311, 0.022),
              (14.60, 0.304, 0.006), (14.64, 0.3023, 0.005), (14.68, 0.3029, 0.005), (14.72, 0.3023, 0.0048)]
@@ -1312,5 +1313,5 @@ def test_a_track_restarted_on_a_stray_estimate_does_not_drag_the_fix():
         inp = ControlInput(t, STOWED, np.zeros(6), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), est)
         assert c._update_estimate(inp, np.eye(3)) is None, t
         if t == 14.54:
-            assert abs(c.target_world[0] - 0.288) < 0.03    # a quarter of the way (taken whole: 8.9 cm)
-    assert abs(c.target_world[0] - 0.300) < 0.006
+            assert abs(c.target_world[0] - 0.311) < 0.005   # a quarter of the way (taken whole: 0.377)
+    assert abs(c.target_world[0] - 0.300) < 0.005

@@ -1,5 +1,6 @@
 """The robot's own image (procan_ros/self_occlusion.py): its mask and the box edges next to it."""
 import numpy as np
+import pinocchio as pin
 import pybullet
 import pytest
 
@@ -56,7 +57,15 @@ def test_a_box_cut_by_the_near_plane_keeps_only_its_part_in_front():
     assert front.shape == (8, 3) and np.all(front[:, 2] >= 0.01 - 1e-12)
     assert sorted(np.round(front[:, 2], 6).tolist()) == [0.01] * 4 + [0.05] * 4
     assert np.allclose(np.abs(front[:, :2]), 0.05)
-    assert clip_to_near_plane(corners + [0, 0, 1.0], 0.01).shape == (8, 3)   # all in front: as is
+    assert np.allclose(clip_to_near_plane(corners + [0, 0, 1.0], 0.01), corners + [0, 0, 1.0])   # all in front
+    # a tilted box (edges of all three directions cross the plane): what is kept is the box cut by
+    # the plane, its points on the box's surface and none behind
+    rot = np.array(pin.rpy.rpyToMatrix(0.4, -0.3, 0.7))
+    tilted = (_SIGNS * [0.05, 0.03, 0.08]) @ rot.T + [0.0, 0.0, 0.02]
+    front = clip_to_near_plane(tilted, 0.01)
+    local = (front - [0.0, 0.0, 0.02]) @ rot
+    assert np.all(front[:, 2] >= 0.01 - 1e-12) and np.all(np.abs(local) <= np.array([0.05, 0.03, 0.08]) + 1e-12)
+    assert np.count_nonzero(np.isclose(front[:, 2], 0.01)) >= 3
 
 
 # Configurations (free-flyer q) from whole-graph runs: exp5 at 7.48 s, link3 reaching from behind
@@ -83,7 +92,7 @@ def world_without_target():
 @pytest.mark.parametrize("q", _SEEN_FROM, ids=["exp5 7.48 s", "exp1 14.0 s", "stowed"])
 def test_the_mask_is_what_the_world_renders_of_the_robot(world_without_target, q):
     """Against the world's own image of the robot (the target moved away, no pixel noise): every
-    robot pixel is masked, and the mask reaches at most 0.5 % of the image beyond it (edge
+    robot pixel but at most 0.1 % of the image (edge pixels) is masked, and the mask reaches at most 0.5 % of the image beyond it (edge
     pixels; measured 0.09 %). Hulls reaching far out of the image are cut to a guard rectangle
     around it: clamping their corners into it bent them (2.3 % beyond in exp1 at 14 s)."""
     world, q = world_without_target, np.asarray(q, dtype=float)
