@@ -312,7 +312,7 @@ class CaptureController:
             # first-order smoothing of the fix (noise at the TCP scale; after a gap, by certainty)
             prior_var = self.fix_var + (est.jump_growth_m_s * reach) ** 2
             smoothing = min(1.0, dt / est.position_filter_s)
-            w = fix_weight(dt / est.position_filter_s, prior_var, var)
+            w = fix_weight(smoothing, prior_var, var)
             p_world = predicted + w * (p_world - predicted)
             if math.sqrt(max(var, self.fix_var)) <= est.velocity_max_std_m:
                 raw = (p_world - self.target_world) / dt
@@ -609,15 +609,17 @@ class CaptureController:
         # where turning the whole wrist at once comes too close, its joints one at a time
         # (exp2 with the body mask, found 0.26 s further up the rise: all at once 1.25 cm, j5
         # first 1.85 cm)
-        pose = self.reposition_pose
-        ways = [([], goal), ([np.concatenate([q[7:10], pose[3:]])], pose.copy())]
+        pose = self.reposition_pose.copy()
+        wrist_back = np.concatenate([q[7:10], pose[3:]])
+        ways = [([], goal), ([wrist_back], pose)]
         moving = [j for j in range(3, N_JOINTS) if abs(q[7 + j] - pose[j]) >= self.cfg.approach.via_tolerance_rad]
-        for order in itertools.permutations(moving) if len(moving) > 1 else ():
-            vias, joints = [], q[7:].copy()
-            for j in order[:-1]:
-                joints[j] = pose[j]
-                vias.append(joints.copy())
-            ways.append((vias + [np.concatenate([q[7:10], pose[3:]])], pose.copy()))
+        if len(moving) > 1:
+            for order in itertools.permutations(moving):
+                joints, vias = q[7:].copy(), []
+                for j in order[:-1]:
+                    joints[j] = pose[j]
+                    vias.append(joints.copy())
+                ways.append((vias + [wrist_back], pose))
         for vias, end in ways:
             there, _, clear, _ = self.motion_planner.simulate_path(q, vias + [end], limit, target_world,
                                                                    target_axes=self.target_axes)

@@ -1308,10 +1308,7 @@ def test_a_track_restarted_on_a_stray_estimate_does_not_drag_the_fix():
     c = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
     fixes = [(10.72, 0.2885, 0.004), (10.80, 0.2880, 0.004), (14.54, 0.377, 0.0275), (14.56, 0.311, 0.022),
              (14.60, 0.304, 0.006), (14.64, 0.3023, 0.005), (14.68, 0.3029, 0.005), (14.72, 0.3023, 0.0048)]
-    for t, x, sigma in fixes:
-        est = TargetEstimate(np.array([x, 0.0, 0.4]), np.eye(3) * sigma ** 2, t)
-        inp = ControlInput(t, STOWED, np.zeros(6), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), est)
-        assert c._update_estimate(inp, np.eye(3)) is None, t
-        if t == 14.54:
-            assert abs(c.target_world[0] - 0.311) < 0.005   # a quarter of the way (taken whole: 0.377)
+    _fixes(c, fixes[:3])
+    assert abs(c.target_world[0] - 0.311) < 0.005   # a quarter of the way (taken whole: 0.377)
+    _fixes(c, fixes[3:])
     assert abs(c.target_world[0] - 0.300) < 0.005
