@@ -234,7 +234,12 @@ common:
     # lock-step run there); at 1.5 cm the table is captured as before, exp5_1 in 15.0 s (16.0).
     clearance_m: 0.015
     via_tolerance_rad: 0.08         # a via pose counts as passed within this (max joint error)
-    rotation_cost: 10.0             # plan score: predicted duration (s) + this × predicted max base rotation (rad)
+    # Plan score: predicted duration (s) + this × predicted max base rotation (rad). 10 until
+    # 2026-12-24: exp5_1, its settling look turning the view, then took a plan leaning 40° aside
+    # (predicted 0.341 rad) and was captured in 14.5 s with 0.283 rad γ until the capture, above
+    # half the study's 0.551; with 20 the plan from there leans 40° with the wrist first (0.299),
+    # 16.4 s / 0.267 β. Every other scenario of the table plans the same with 10 and 20.
+    rotation_cost: 20.0
     # The plan's approach directions are planned in this many worker processes (procan_ros/
     # plan_pool.py; no more than the machine's cores; 0 or 1: in the planner's own thread). The
     # plan is the same to the bit. 2 on this 2-core machine (benchmarks/plan_benchmark.py, three

@@ -684,7 +684,8 @@ class CaptureController:
         (m, world): ``scan.settle_look_gain`` × the angle, at most ``scan.settle_look_rate_rad_s``,
         through the laser frame's GJM angular rows for j4-j6 (damped least squares), within the
         speed and joint-limit caps; zero where that would bring the robot within
-        ``approach.clearance_m`` of the cube there."""
+        ``approach.clearance_m`` of the cube there (where it is that close already: unless it
+        takes the robot away from the cube)."""
         sc = self.cfg.scan
         rates = np.zeros(N_JOINTS)
         if sc.settle_look_gain <= 0.0 or target_world is None:
@@ -700,10 +701,11 @@ class CaptureController:
                                        self.cfg.rmrc.speed_fraction, 1.0, self.robot.joint_limit,
                                        self.cfg.rmrc.limit_stop_margin_rad)
         # the cage turns with the view: not into a cube close by (approach.clearance_m, looking
-        # approach.predict_step_s ahead)
+        # approach.predict_step_s ahead; where it is that close already, only away from it)
         ahead = q.copy()
         ahead[7:] = q[7:] + rates * self.cfg.approach.predict_step_s
-        if self.clearance(ahead, target_world) < self.cfg.approach.clearance_m:
+        clear = self.clearance(ahead, target_world)
+        if clear < self.cfg.approach.clearance_m and clear <= self.clearance(q, target_world):
             return np.zeros(N_JOINTS)
         return rates
 

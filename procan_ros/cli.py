@@ -3,7 +3,7 @@
   procan run [--scenario NAME_OR_YAML] [--out DIR]   spawn the graph, run to the end, record, summarize
   procan replay BAG [--rate R] [--topics ..]          play a bag onto its topics (the player node)
   procan report BAG_OR_RUN_DIR                        summary of a recorded run
-  procan experiments [exp ...]                        the study's scenarios, our figures beside the study's
+  procan experiments [exp ...] [--set N.P=V]         the study's scenarios, our figures beside the study's
   procan scenarios                                    list the shipped scenarios
   procan validate                                     the dynamics model checked against PyBullet
   procan urdf                                         regenerate urdf/* from config/robot.yaml
@@ -104,7 +104,8 @@ def _cmd_experiments(args) -> int:
 
     names = args.scenarios or list(STUDY_SCENARIOS)
     rows = run_experiments(names, Path(args.out) if args.out else None, lockstep=args.lockstep,
-                           preset=args.preset, time_limit=args.time_limit, image_rate=args.image_rate)
+                           preset=args.preset, time_limit=args.time_limit, image_rate=args.image_rate,
+                           overrides=parse_overrides(args.set))
     print(markdown_table(rows))
     return 0
 
@@ -223,6 +224,8 @@ def main(argv=None) -> int:
     p.add_argument("--lockstep", action=argparse.BooleanOptionalAction, default=True)
     p.add_argument("--time-limit", type=float, default=None, help="sim-time limit per scenario (s)")
     p.add_argument("--image-rate", type=float, default=1.0, help="record images at most at this rate (Hz)")
+    p.add_argument("--set", action="append", metavar="NODE.PARAM=VALUE",
+                   help="parameter override for every scenario (as procan run --set)")
     p.set_defaults(func=_cmd_experiments)
     p = sub.add_parser("replay", help="play a bag onto its topics")
     p.add_argument("bag")

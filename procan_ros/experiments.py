@@ -107,14 +107,21 @@ def markdown_table(rows: Sequence[Dict]) -> str:
 
 def run_experiments(names: Sequence[str] = STUDY_SCENARIOS, out: Optional[Path] = None,
                     lockstep: bool = True, preset: str = "default", time_limit: Optional[float] = None,
-                    image_rate: float = 1.0, progress: Optional[bool] = None) -> List[Dict]:
+                    image_rate: float = 1.0, progress: Optional[bool] = None,
+                    overrides: Optional[Dict[str, Dict]] = None) -> List[Dict]:
+    """Run each scenario of ``names`` with the whole graph into ``out``/NAME and write
+    ``experiments.json`` and ``experiments.md`` (our figures beside the study's) there.
+    ``overrides``: node parameters for every run ({node: {param: value}}, as ``procan run
+    --set``); the controller's ``preset`` is ``preset`` unless they name one."""
+    params: Dict[str, Dict] = {node: dict(values) for node, values in (overrides or {}).items()}
+    params.setdefault("controller", {}).setdefault("preset", preset)
     out = Path(out) if out else Path("runs") / f"experiments-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for name in names:
         scenario = load_scenario(name)
         opts = RunOptions(commander="controller", lockstep=lockstep, time_limit_s=time_limit,
-                          image_max_rate_hz=image_rate, overrides={"controller": {"preset": preset}},
+                          image_max_rate_hz=image_rate, overrides=params,
                           progress=progress)
         runner = GraphRunner(scenario, out / name, opts)
         try:

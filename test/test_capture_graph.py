@@ -106,14 +106,15 @@ def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
 
 @pytest.fixture(scope="module")
 def exp1_run(tmp_path_factory):
-    return graph_run(tmp_path_factory, "exp1", 25.0)
+    return graph_run(tmp_path_factory, "exp1", 27.0)
 
 
 def test_exp1_is_captured_after_the_light_base_rises_first(exp1_run):
     """exp1 (the light base, the cube 15 cm in front of its face; the study ended 11.03 cm short)
     with the whole graph: the light base's scan rises first (scan.light_waypoints; the front
     sweep took the cage into this cube at 1.2 s), finds the cube from up there, and captures it
-    without touching it before (21.9 s on 2026-12-22; the run stops at 25 s, in the retraction)."""
+    without touching it before (25.3 s on 2026-12-24 with range fusion's self-occlusion mask,
+    21.9 s without it; the run stops at 27 s, in the retraction)."""
     scenario, s = exp1_run
     assert s["error"] is None
     assert s["captured"], (s["final_phase"], s.get("final_reason"))

@@ -117,7 +117,7 @@ class RangeFusionNode(Node):
             horizon=positive("state_buffer_s", p("state_buffer_s", 3.0, "robot state kept (s)")))
         self.max_wait = positive("max_wait_s", p("max_wait_s", 0.5, "how long (stamp time) a measurement waits for its robot state (s)"))
         self.occlusion_margin = positive("self_occlusion_margin_px", p(
-            "self_occlusion_margin_px", 0.0,
+            "self_occlusion_margin_px", 4.0,
             "box edges this near the robot's own image are not the CubeSat's (px; 0: off)"), True)
         self.self_occlusion = SelfOcclusion(self.poses.model) if self.occlusion_margin > 0 else None
         self.intrinsics: Optional[Intrinsics] = None
