@@ -342,30 +342,44 @@ def test_a_track_that_does_not_settle_turns_the_laser_onto_it(controller):
         assert np.all(held.step(est=TargetEstimate(e.position, wide, e.stamp, True)).rates == 0.0)
 
 
-def test_a_look_from_too_close_may_turn_the_cage_away_from_the_cube(controller):
-    """The light base's look-out with the cube 3.6 mm from the cage (exp1, world seed 3, the body
-    mask, at 10.7 s: 0.8 cm; its whole settle held still, the plan on its unsettled estimate
-    infeasible): the look's turn is not blocked where it takes the cage away from the cube. While
-    closer than approach.clearance_m the clearance never falls, and the beam comes onto the fix."""
-    c = fresh(controller)
-    joints = [0.0, 3.0065, 0.497, -0.8223, 1.7242, 0.0028]
-    target = np.array([-0.0198, -0.0397, 0.345])          # the run's fix in base_link, 1.4 cm further
+def _look_from(c, joints, target):
+    """Run the settling look (an estimate at twice approach.plan_max_std_m) from ``joints`` with the
+    cube at ``target`` for the whole settle: the clearances (m) from the start and the largest
+    joint rate commanded (rad/s)."""
     plant = KinematicPlant(c, joints, target=target)
-    start = c.clearance(plant.q, target)
-    assert 0.0 < start < CFG.approach.clearance_m
-    angle = _laser_angle(c, plant.q, target)
     wide = np.eye(3) * (2 * CFG.approach.plan_max_std_m) ** 2
-    clear, moved = [start], 0.0
+    clear, moved = [c.clearance(plant.q, target)], 0.0
     while plant.t < CFG.scan.settle_timeout_s - 0.1:
         e = plant.estimate()
         out = plant.step(est=TargetEstimate(e.position, wide, e.stamp, True))
         assert out.phase == "SCAN" and np.all(out.rates[:3] == 0.0)
         moved = max(moved, float(np.abs(out.rates).max()))
         clear.append(c.clearance(plant.q, target))
+    return plant, clear, moved
+
+
+def test_a_look_from_too_close_turns_the_cage_only_away_from_the_cube():
+    """Where the robot is within approach.clearance_m of the cube already, the look's turn is
+    taken only where it ends further from the cube. The light base's look-out, the cube 3.6 mm
+    from the cage (exp1, world seed 3, the body mask, at 10.7 s: its fix in base_link, here 1.4 cm
+    further out; 0.8 cm clear there, the look blocked, one still view for the whole settle, the
+    plan on its unsettled estimate infeasible): the wrist turns, the clearance never falls while
+    closer than approach.clearance_m, and the beam comes onto the fix. The stowed fold with a cube
+    1.1 cm before the cage, where the look's turn would take the cage closer: it holds."""
+    light = CaptureController(ROBOT, CFG, ROBOT.base_mass("light"), reach=REACH)
+    joints = [0.0, 3.0065, 0.497, -0.8223, 1.7242, 0.0028]
+    target = np.array([-0.0198, -0.0397, 0.345])
+    angle = _laser_angle(light, dyn.configuration(joints=joints), target)
+    plant, clear, moved = _look_from(light, joints, target)
+    assert 0.0 < clear[0] < CFG.approach.clearance_m
     assert moved > 0.1
     assert all(b >= a - 1e-9 for a, b in zip(clear, clear[1:]) if a < CFG.approach.clearance_m), clear
     assert clear[-1] >= CFG.approach.clearance_m
-    assert _laser_angle(c, plant.q, target) < angle - 0.1
+    assert _laser_angle(light, plant.q, target) < angle - 0.1
+    heavy = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
+    _, clear, moved = _look_from(heavy, STOWED, np.array([0.235, 0.2, 0.2]))
+    assert 0.0 < clear[0] < CFG.approach.clearance_m
+    assert moved == 0.0 and min(clear) >= clear[0] - 1e-6, (moved, min(clear), clear[0])
 
 
 def test_the_look_does_not_turn_the_cage_into_a_cube_close_by(controller):
