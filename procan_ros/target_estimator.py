@@ -77,6 +77,13 @@ class Intrinsics:
     width: int
     height: int
 
+    @classmethod
+    def from_matrix(cls, k, width: int, height: int) -> "Intrinsics":
+        """From a pinhole camera matrix K (3×3, or its 9 entries row by row: fx, fy, cx, cy in px,
+        as sensor_msgs/CameraInfo's ``k``) and the image size (px)."""
+        k = np.asarray(k, dtype=float).reshape(3, 3)
+        return cls(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]), int(width), int(height))
+
     def ray(self, u: float, v: float) -> np.ndarray:
         """Unit bearing in ``camera_optical`` through pixel (u, v)."""
         d = np.array([(u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0])

@@ -79,7 +79,7 @@ class RangeFusionEstimate:
             from procan_ros.detection.inference import Detector
             self.detector = Detector()
         cam = world.camera
-        self.k = Intrinsics(cam.k[0, 0], cam.k[1, 1], cam.k[0, 2], cam.k[1, 2], cam.width, cam.height)
+        self.k = Intrinsics.from_matrix(cam.k, cam.width, cam.height)
         self.tracker = TargetTracker(model=SensorModel(pixel_std=pixel_std), seed=seed)
         self.poses = SensorPoses()
         self.camera_period = 1.0 / float(world.scenario.world["camera"]["rate_hz"])

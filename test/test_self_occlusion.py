@@ -98,9 +98,8 @@ def test_the_mask_is_what_the_world_renders_of_the_robot(world_without_target, q
     world, q = world_without_target, np.asarray(q, dtype=float)
     world.robot.reset(q[:3], q[3:7], q[7:])
     robot = np.any(world.render() != np.array(SPACE_RGB, dtype=np.uint8), axis=2)
-    k = world.camera.k
-    mask = SelfOcclusion(dyn.build_model()).mask(
-        q, world.camera_pose(), Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], world.camera.width, world.camera.height))
+    cam = world.camera
+    mask = SelfOcclusion(dyn.build_model()).mask(q, world.camera_pose(), Intrinsics.from_matrix(cam.k, cam.width, cam.height))
     assert robot.any()
     assert (robot & ~mask).mean() < 0.001
     assert (mask & ~robot).mean() < 0.005

@@ -154,7 +154,7 @@ def run_sweep(scenario: str = "exp2_1", duration: float = 18.0, pixel_std: float
     rng = np.random.default_rng(seed)
     try:
         cam = world.camera
-        k = Intrinsics(cam.k[0, 0], cam.k[1, 1], cam.k[0, 2], cam.k[1, 2], cam.width, cam.height)
+        k = Intrinsics.from_matrix(cam.k, cam.width, cam.height)
         script = CameraScript(distances, azimuths, elevations, duration)
         poses = SensorPoses()
         period = float(sc.world["physics"]["control_period_s"])

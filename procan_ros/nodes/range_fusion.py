@@ -59,7 +59,7 @@ def intrinsics_from_camera_info(msg: CameraInfo) -> Optional[Intrinsics]:
     if len(k) != 9 or not all(math.isfinite(x) for x in k) or k[0] <= 0 or k[4] <= 0 \
             or msg.width == 0 or msg.height == 0:
         return None
-    return Intrinsics(k[0], k[4], k[2], k[5], int(msg.width), int(msg.height))
+    return Intrinsics.from_matrix(k, msg.width, msg.height)
 
 
 def measurement_observation(kind: str, t: float, payload, intrinsics: Intrinsics, poses: dict,
