@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from procan_ros import dynamics as dyn
 
+DEFAULT_MARGIN_PX = 4.0   # the range_fusion node's self_occlusion_margin_px (px; 0: off)
 _SIGNS = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))   # (8, 3) box corners
 _EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8)
           if np.count_nonzero(_SIGNS[a] != _SIGNS[b]) == 1]                # the box's 12 edges

@@ -41,7 +41,7 @@ from procan_ros.bag_io import open_reader  # noqa: E402
 from procan_ros.detection_msg import msg_to_boxes  # noqa: E402
 from procan_ros.nodes.node_runtime import seconds_from_stamp  # noqa: E402
 from procan_ros.nodes.range_fusion import intrinsics_from_camera_info, measurement_observation  # noqa: E402
-from procan_ros.self_occlusion import SelfOcclusion  # noqa: E402
+from procan_ros.self_occlusion import DEFAULT_MARGIN_PX, SelfOcclusion  # noqa: E402
 from procan_ros.sensor_poses import SensorPoses  # noqa: E402
 from procan_ros.target_estimator import (CUBE_SYMMETRIES, Detection, SensorModel,  # noqa: E402
                                          TargetTracker)
@@ -81,7 +81,7 @@ def attitude_error(estimated: np.ndarray, truth: np.ndarray) -> float:
 
 
 def replay_range_fusion(bag_dir, tracker: Optional[TargetTracker] = None,
-                        until: float = math.inf, self_occlusion_margin_px: float = 4.0) -> Iterator[Sample]:
+                        until: float = math.inf, self_occlusion_margin_px: float = DEFAULT_MARGIN_PX) -> Iterator[Sample]:
     """:class:`Sample` of every measurement the re-filter applies up to ``until`` (s) while the
     truth is known; ``self_occlusion_margin_px`` > 0: box edges that near the robot's own image
     are not the cube's (the node's parameter of that name)."""
@@ -162,8 +162,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("bag", help="a run's bag directory (RUN_DIR/bag)")
     ap.add_argument("--until", type=float, default=math.inf, help="stop at this stamp (s; e.g. the capture)")
     ap.add_argument("--print", action="store_true", help="print every sample")
-    ap.add_argument("--self-occlusion-margin-px", type=float, default=4.0,
-                    help="box edges this near the robot's own image are dropped (px; 0: off; 4: the node's default)")
+    ap.add_argument("--self-occlusion-margin-px", type=float, default=DEFAULT_MARGIN_PX,
+                    help="box edges this near the robot's own image are dropped (px; 0: off; default: the node's)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a TargetTracker or SensorModel field (the value YAML)")
     args = ap.parse_args(argv)

@@ -358,7 +358,7 @@ def _look_from(c, joints, target):
     return plant, clear, moved
 
 
-def test_a_look_from_too_close_turns_the_cage_only_away_from_the_cube():
+def test_a_look_from_too_close_turns_the_cage_only_away_from_the_cube(controller):
     """Where the robot is within approach.clearance_m of the cube already, the look's turn is
     taken only where it ends further from the cube. The light base's look-out, the cube 3.6 mm
     from the cage (exp1, world seed 3, the body mask, at 10.7 s: its fix in base_link, here 1.4 cm
@@ -376,8 +376,7 @@ def test_a_look_from_too_close_turns_the_cage_only_away_from_the_cube():
     assert all(b >= a - 1e-9 for a, b in zip(clear, clear[1:]) if a < CFG.approach.clearance_m), clear
     assert clear[-1] >= CFG.approach.clearance_m
     assert _laser_angle(light, plant.q, target) < angle - 0.1
-    heavy = CaptureController(ROBOT, CFG, HEAVY, reach=REACH)
-    _, clear, moved = _look_from(heavy, STOWED, np.array([0.235, 0.2, 0.2]))
+    _, clear, moved = _look_from(fresh(controller), STOWED, np.array([0.235, 0.2, 0.2]))
     assert 0.0 < clear[0] < CFG.approach.clearance_m
     assert moved == 0.0 and min(clear) >= clear[0] - 1e-6, (moved, min(clear), clear[0])
 
@@ -386,19 +385,9 @@ def test_the_look_does_not_turn_the_cage_into_a_cube_close_by(controller):
     """A cube close in front of the stowed cage ([0.3, 0.2, 0.2]): the look at the unsettled track
     turns the wrist, but stops while the robot is still approach.clearance_m from the cube (the
     unguarded look went 1.3 cm into it)."""
-    c = fresh(controller)
-    target = np.array([0.3, 0.2, 0.2])
-    plant = KinematicPlant(c, STOWED, target=target)
-    wide = np.eye(3) * (2 * CFG.approach.plan_max_std_m) ** 2
-    least, moved = np.inf, 0.0
-    while plant.t < CFG.scan.settle_timeout_s - 0.1:
-        e = plant.estimate()
-        out = plant.step(est=TargetEstimate(e.position, wide, e.stamp, True))
-        assert out.phase == "SCAN"
-        least = min(least, c.clearance(plant.q, target))
-        moved = max(moved, float(np.abs(out.rates).max()))
+    _, clear, moved = _look_from(fresh(controller), STOWED, np.array([0.3, 0.2, 0.2]))
     assert moved > 0.1
-    assert least >= CFG.approach.clearance_m, least
+    assert min(clear) >= CFG.approach.clearance_m, min(clear)
 
 
 def test_servo_fits_the_cage_to_the_cubes_current_attitude(controller):

@@ -42,7 +42,7 @@ from procan_ros.detection_msg import msg_to_boxes
 from procan_ros.nodes.node_runtime import (ParameterError, declare, positive, probability, run,
                                           seconds_from_stamp, stamp_from_seconds)
 from procan_ros.robot_config import JOINT_NAMES
-from procan_ros.self_occlusion import SelfOcclusion
+from procan_ros.self_occlusion import DEFAULT_MARGIN_PX, SelfOcclusion
 from procan_ros.sensor_poses import SensorPoses
 from procan_ros.target_estimator import Detection, Intrinsics, Observation, SensorModel, TargetTracker
 
@@ -117,7 +117,7 @@ class RangeFusionNode(Node):
             horizon=positive("state_buffer_s", p("state_buffer_s", 3.0, "robot state kept (s)")))
         self.max_wait = positive("max_wait_s", p("max_wait_s", 0.5, "how long (stamp time) a measurement waits for its robot state (s)"))
         self.occlusion_margin = positive("self_occlusion_margin_px", p(
-            "self_occlusion_margin_px", 4.0,
+            "self_occlusion_margin_px", DEFAULT_MARGIN_PX,
             "box edges this near the robot's own image are not the CubeSat's (px; 0: off)"), True)
         self.self_occlusion = SelfOcclusion(self.poses.model) if self.occlusion_margin > 0 else None
         self.intrinsics: Optional[Intrinsics] = None
