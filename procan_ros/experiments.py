@@ -13,6 +13,10 @@ evaluated), energy (mAh and J), outcome; plus the free-floating reach bound's ma
 inside), the fastest 100 ms joint mean against that joint's ω, the robot's contacts with the
 CubeSat before it is held (the world's collision events: a touch nudges the cube), and how far
 the arm went into itself or the base.
+
+Each row also keeps the settings its run was made with (``settings``: lock-step, the time limit,
+the recorder's image rate and every node parameter given, the controller's preset among them), and
+the Markdown table opens with them, so that a table made with ``--set`` says so.
 """
 from __future__ import annotations
 
@@ -75,9 +79,28 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
     return "—" if value is None else f"{value * scale:{fmt}}{suffix}"
 
 
+def settings_line(settings: Optional[Dict]) -> str:
+    """One line naming a run's settings (a row's ``settings``): "" for None."""
+    if not settings:
+        return ""
+    limit = settings.get("time_limit_s")
+    parts = ["lock-step" if settings.get("lockstep") else "free-running",
+             f"time limit {limit:g} s" if limit is not None else "the scenario's time limit",
+             f"images recorded at ≤ {settings.get('image_rate_hz'):g} Hz"]
+    params = [f"{node}.{name}={value}" for node, values in sorted((settings.get("parameters") or {}).items())
+              for name, value in sorted(values.items())]
+    return "Runs: " + ", ".join(parts) + "; parameters: " + (", ".join(params) or "defaults") + "\n\n"
+
+
 def markdown_table(rows: Sequence[Dict]) -> str:
-    """Ours beside the study's, one scenario per row pair."""
-    head = ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
+    """Ours beside the study's, one scenario per row pair, after the runs' settings (when the rows
+    have the same)."""
+    kept = [r["settings"] for r in rows if r.get("settings")]
+    if not kept or all(k == kept[0] for k in kept):
+        runs = settings_line(kept[0] if kept else None)
+    else:
+        runs = "Runs: the rows' settings differ (each row's `settings` in experiments.json)\n\n"
+    head = runs + ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
             "| max attitude (rad, axis) | until capture | energy | reach margin (m) | fastest 100 ms joint mean (× ω) "
             "| contacts with the CubeSat | arm into itself or the base (cm) |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
@@ -117,6 +140,8 @@ def run_experiments(names: Sequence[str] = STUDY_SCENARIOS, out: Optional[Path] 
     params.setdefault("controller", {}).setdefault("preset", preset)
     out = Path(out) if out else Path("runs") / f"experiments-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
+    settings = {"lockstep": bool(lockstep), "time_limit_s": time_limit, "image_rate_hz": float(image_rate),
+                "parameters": params}
     rows = []
     for name in names:
         scenario = load_scenario(name)
@@ -129,6 +154,7 @@ def run_experiments(names: Sequence[str] = STUDY_SCENARIOS, out: Optional[Path] 
         except RunError:
             summary = json.loads((out / name / "summary.json").read_text())
         rows.append(row_from_summary(name, summary, scenario.study))
+        rows[-1]["settings"] = settings
         print(f"{name}: {rows[-1]['outcome']}, time to capture {rows[-1]['time_to_capture_s']}")
     (out / "experiments.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out / "experiments.md").write_text(markdown_table(rows))

@@ -30,3 +30,32 @@ def test_a_failed_run_says_why():
                            load_scenario("exp4").study)
     assert row["outcome"] == "not captured (ABORT): no feasible approach"
     assert "—" in markdown_table([row])
+
+
+def test_the_table_names_the_parameters_its_runs_were_made_with(tmp_path, monkeypatch):
+    import json
+
+    from procan_ros import experiments
+
+    seen = []
+
+    class StubRunner:                      # no graph: what run_experiments hands the runner
+        def __init__(self, scenario, run_dir, opts):
+            seen.append(opts)
+
+        def run(self):
+            return {"captured": True, "time_to_capture_s": 6.3, "final_phase": "DONE"}
+
+    monkeypatch.setattr(experiments, "GraphRunner", StubRunner)
+    rows = experiments.run_experiments(["exp2_1", "exp3"], tmp_path, time_limit=60.0,
+                                       overrides={"world": {"seed": 3}})
+    assert [o.overrides for o in seen] == [{"world": {"seed": 3}, "controller": {"preset": "default"}}] * 2
+    table = (tmp_path / "experiments.md").read_text()
+    assert table.startswith("Runs: lock-step, time limit 60 s, images recorded at ≤ 1 Hz; "
+                            "parameters: controller.preset=default, world.seed=3\n\n| exp |")
+    saved = json.loads((tmp_path / "experiments.json").read_text())
+    assert [r["settings"]["parameters"]["world"] for r in saved] == [{"seed": 3}] * 2
+    assert saved[0]["settings"]["time_limit_s"] == 60.0 and saved[0]["settings"]["lockstep"] is True
+    # rows of different runs put side by side: the table does not claim one setting for them
+    rows[1]["settings"] = dict(rows[1]["settings"], time_limit_s=None)
+    assert experiments.markdown_table(rows).startswith("Runs: the rows' settings differ")
