@@ -13,7 +13,6 @@ from procan_ros.resources import share_dir
 from range_fusion_offline import attitude_error, default_tracker, honesty, replay_range_fusion
 
 SAMPLE = share_dir() / "bags" / "sample_exp2_1" / "bag"
-SAMPLE_MARGIN_PX = 0.0   # the sample run's range fusion: recorded before the self-occlusion mask was the default
 
 
 def test_attitude_error_is_taken_modulo_the_cubes_symmetries():
@@ -33,7 +32,7 @@ def test_the_sample_bag_re_filtered_matches_the_run_and_the_truth():
         recorded[round(seconds_from_stamp(msg.header.stamp), 6)] = np.array([p.x, p.y, p.z])
     tracker = default_tracker()
     samples, gaps = [], []
-    for s in replay_range_fusion(SAMPLE, tracker, self_occlusion_margin_px=SAMPLE_MARGIN_PX):
+    for s in replay_range_fusion(SAMPLE, tracker):
         samples.append(s)
         if round(s.stamp, 6) in recorded:
             gaps.append(np.linalg.norm(tracker.published().position - recorded[round(s.stamp, 6)]))
@@ -45,6 +44,5 @@ def test_the_sample_bag_re_filtered_matches_the_run_and_the_truth():
     assert figures["centre_beyond_3_sigma"] < 0.05, figures
     # a setting is tried on the same input: a filter that trusts its boxes 10× more is less honest
     # about the centre (the test can fail)
-    sharp = [s for s in replay_range_fusion(SAMPLE, default_tracker(pixel_std=0.2, covariance_floor_m=1e-4),
-                                            self_occlusion_margin_px=SAMPLE_MARGIN_PX)]
+    sharp = [s for s in replay_range_fusion(SAMPLE, default_tracker(pixel_std=0.2, covariance_floor_m=1e-4))]
     assert honesty(sharp)["centre_beyond_3_sigma"] > 0.5 > figures["centre_beyond_3_sigma"]
