@@ -12,7 +12,10 @@ whole run and until the capture (the study's runs ended there: its retraction wa
 evaluated), energy (mAh and J), outcome; plus the free-floating reach bound's margin (m, > 0
 inside), the fastest 100 ms joint mean against that joint's ω, the robot's contacts with the
 CubeSat before it is held (the world's collision events: a touch nudges the cube), and how far
-the arm went into itself or the base.
+the arm went into itself or the base. Beside the torque, displacement and attitude maxima, their
+means as the study gives them (its "means (max)" of the most varying joint or axis: ours until the
+capture, the span of its runs, or over the whole run without a capture; the joint or axis with
+the largest mean, which need not be the maximum's).
 
 Each row also keeps the settings its run was made with (``settings``: lock-step, the time limit,
 the recorder's image rate and every node parameter given, the controller's preset among them), and
@@ -46,6 +49,10 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
     axis, attitude = _max_item(summary.get("base_attitude_max_rad"))
     axis_capture, attitude_capture = _max_item(summary.get("base_attitude_max_until_capture_rad"))
     disp_axis, _ = _max_item(summary.get("base_displacement_max_axis_m"))
+    # the means the study gives beside its maxima: of the joint or axis with the largest mean
+    mean_joint, torque_mean = _max_item(summary.get("joint_torque_mean_nm"))
+    mean_disp_axis, disp_mean = _max_item(summary.get("base_displacement_mean_axis_m"))
+    mean_axis, attitude_mean = _max_item(summary.get("base_attitude_mean_rad"))
     omega = dict(zip(JOINT_NAMES, load_robot_config().velocity_limit))
     speed_joint, speed_ratio = _max_item({j: v / omega[j] for j, v in
                                           (summary.get("joint_speed_max_100ms_rad_s") or {}).items()})
@@ -61,9 +68,12 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
         "captured": captured,
         "time_to_capture_s": summary.get("time_to_capture_s"),
         "torque_max_nm": torque, "torque_joint": joint,
+        "torque_mean_nm": torque_mean, "torque_mean_joint": mean_joint,
         "base_displacement_max_m": summary.get("base_displacement_max_m"), "base_displacement_axis": disp_axis,
+        "base_displacement_mean_m": disp_mean, "base_displacement_mean_axis": mean_disp_axis,
         "attitude_max_rad": attitude, "attitude_axis": axis,
         "attitude_until_capture_rad": attitude_capture, "attitude_until_capture_axis": axis_capture,
+        "attitude_mean_rad": attitude_mean, "attitude_mean_axis": mean_axis,
         "energy_mah": summary.get("energy_mah"), "energy_j": summary.get("energy_j"),
         "reach_margin_m": summary.get("reach_margin_m"),
         "final_tcp_error_m": summary.get("final_tcp_error_m"),
@@ -77,6 +87,11 @@ def row_from_summary(name: str, summary: Dict, study: Dict) -> Dict:
 
 def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
     return "—" if value is None else f"{value * scale:{fmt}}{suffix}"
+
+
+def _mean(value, name, fmt: str, scale: float = 1.0) -> str:
+    """" · mean V NAME" after a maximum (nothing when there is no mean)."""
+    return "" if value is None else f" · mean {value * scale:{fmt}} {name or ''}".rstrip()
 
 
 def settings_line(settings: Optional[Dict]) -> str:
@@ -100,10 +115,11 @@ def markdown_table(rows: Sequence[Dict]) -> str:
         runs = settings_line(kept[0] if kept else None)
     else:
         runs = "Runs: the rows' settings differ (each row's `settings` in experiments.json)\n\n"
-    head = runs + ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) | max base displacement (cm, axis) "
-            "| max attitude (rad, axis) | until capture | energy | reach margin (m) | fastest 100 ms joint mean (× ω) "
-            "| contacts with the CubeSat | arm into itself or the base (cm) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = runs + ("| exp | who | outcome | time to capture (s) | max torque (N·m, joint) · mean "
+                   "| max base displacement (cm, axis) · mean | max attitude (rad, axis) | until capture · mean "
+                   "| energy | reach margin (m) | fastest 100 ms joint mean (× ω) "
+                   "| contacts with the CubeSat | arm into itself or the base (cm) |\n"
+                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         s = r["study"] or {}
@@ -111,19 +127,25 @@ def markdown_table(rows: Sequence[Dict]) -> str:
         axc = AXIS_NAMES.get(r.get("attitude_until_capture_axis"), r.get("attitude_until_capture_axis") or "")
         lines.append(
             f"| {r['scenario']} | ours | {r['outcome']} | {_f(r['time_to_capture_s'], '.1f')} "
-            f"| {_f(r['torque_max_nm'], '.3f')} {r['torque_joint'] or ''} "
-            f"| {_f(r['base_displacement_max_m'], '.2f', 100)} {(r['base_displacement_axis'] or '').upper()} "
+            f"| {_f(r['torque_max_nm'], '.3f')} {r['torque_joint'] or ''}"
+            f"{_mean(r.get('torque_mean_nm'), r.get('torque_mean_joint'), '.3f')} "
+            f"| {_f(r['base_displacement_max_m'], '.2f', 100)} {(r['base_displacement_axis'] or '').upper()}"
+            f"{_mean(r.get('base_displacement_mean_m'), (r.get('base_displacement_mean_axis') or '').upper(), '.2f', 100)} "
             f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
-            f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc} "
+            f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc}"
+            f"{_mean(r.get('attitude_mean_rad'), AXIS_NAMES.get(r.get('attitude_mean_axis'), r.get('attitude_mean_axis')), '.3f')} "
             f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
             f"| {_f(r['reach_margin_m'], '+.3f')} | {_f(r.get('speed_max_ratio'), '.3f')} {r.get('speed_joint') or ''} "
             f"| {_f(r.get('contacts'), '.0f')} | {_f(r.get('self_overlap_m'), '.1f', 100)} |")
         sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
         lines.append(
             f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
-            f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''} "
-            f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()} "
-            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax} | (run ends there) "
+            f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''}"
+            f"{_mean(s.get('torque_mean_nm'), s.get('torque_joint'), '.3f')} "
+            f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()}"
+            f"{_mean(s.get('base_displacement_mean_m'), (s.get('base_displacement_axis') or '').upper(), '.2f', 100)} "
+            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax}{_mean(s.get('attitude_mean_rad'), sax, '.3f')} "
+            f"| (run ends there) "
             f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | | | | |")
     return head + "\n".join(lines) + "\n"
 

@@ -54,6 +54,10 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
     phases = [(round(t, 3), m.data) for t, m in s["/controller/phase"]]
     summary["phases"] = phases
     summary["final_phase"] = phases[-1][1] if phases else None
+    # the study's tables give each figure's mean beside its maximum (PROCAN.md §7) over its runs,
+    # which ended at the capture: our means are until the capture, or over the whole run
+    # without one (``*_mean_*``; the bag's receive times, as the capture's)
+    mean_until = captured_times[0] if captured_times else np.inf
 
     if odom:
         pos = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z]
@@ -73,6 +77,11 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         # (exp1's light base, wip/light-base-rise: 1.80 rad with α 2.39 and γ 2.23)
         angle = Rotation.from_quat(quat).magnitude()
         summary["base_rotation_max_rad"] = float(angle.max())
+        span = t_odom <= mean_until
+        if np.any(span):
+            summary["base_displacement_mean_axis_m"] = dict(zip("xyz", np.abs(pos[span]).mean(axis=0).tolist()))
+            summary["base_attitude_mean_rad"] = dict(zip(("alpha", "beta", "gamma"),
+                                                         np.abs(euler[span]).mean(axis=0).tolist()))
         if captured_times and np.any(t_odom <= captured_times[0]):
             summary["base_attitude_max_until_capture_rad"] = dict(zip(
                 ("alpha", "beta", "gamma"), np.abs(euler[t_odom <= captured_times[0]]).max(axis=0).tolist()))
@@ -81,6 +90,9 @@ def summarize(bag_dir: Path | str, scenario=None, wall_time_s: Optional[float] =
         eff = np.array([m.effort for _, m in joints])
         vel = np.array([m.velocity for _, m in joints])
         summary["joint_torque_max_nm"] = dict(zip(JOINT_NAMES, np.abs(eff).max(axis=0).tolist()))
+        span = np.array([t for t, _ in joints]) <= mean_until
+        if np.any(span):
+            summary["joint_torque_mean_nm"] = dict(zip(JOINT_NAMES, np.abs(eff[span]).mean(axis=0).tolist()))
         summary["joint_speed_max_rad_s"] = dict(zip(JOINT_NAMES, np.abs(vel).max(axis=0).tolist()))
         # the servos chase 15 mrad PWM steps: instantaneous peaks exceed the mean rate; the
         # 100 ms mean is what the limit ω is about. With the payload the limit ω40 is smaller

@@ -43,6 +43,11 @@ def test_exp2_1_is_captured_faster_than_half_the_study(capture_run):
     # the base's rotation angle until the capture, under half the study's (0.088 rad measured)
     assert 0.0 < s["base_rotation_max_until_capture_rad"] <= s["base_rotation_max_rad"]
     assert s["base_rotation_max_until_capture_rad"] <= 0.5 * scenario.study["attitude_max_rad"]
+    # the study's other figure, the mean of the most varying axis until the capture: under half
+    # its 0.161 rad too (0.036 β measured), and never above the maximum over the same span
+    mean, until = s["base_attitude_mean_rad"], s["base_attitude_max_until_capture_rad"]
+    assert all(0.0 < mean[a] <= until[a] for a in mean), (mean, until)
+    assert max(mean.values()) <= 0.5 * scenario.study["attitude_mean_rad"], mean
     # the world does not simulate the arm's contact with itself: measured from the joint states,
     # no box goes more than 1.5 cm deeper into the base than at the stowed fold (0.9 cm measured,
     # the front sweep; exp3's approach took the cage 10.8 cm in)

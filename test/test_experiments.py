@@ -59,3 +59,23 @@ def test_the_table_names_the_parameters_its_runs_were_made_with(tmp_path, monkey
     # rows of different runs put side by side: the table does not claim one setting for them
     rows[1]["settings"] = dict(rows[1]["settings"], time_limit_s=None)
     assert experiments.markdown_table(rows).startswith("Runs: the rows' settings differ")
+
+
+def test_a_run_summary_gives_the_means_the_study_gives_beside_its_maxima():
+    from procan_ros.resources import share_dir
+    from procan_ros.run_summary import summarize
+
+    # the sample run ends before a capture (4.6 s, SERVO): its means are over the whole run
+    s = summarize(share_dir() / "bags" / "sample_exp2_1" / "bag", load_scenario("exp2_1"))
+    assert not s["captured"]
+    for mean, peak in (("joint_torque_mean_nm", "joint_torque_max_nm"),
+                       ("base_displacement_mean_axis_m", "base_displacement_max_axis_m"),
+                       ("base_attitude_mean_rad", "base_attitude_max_rad")):
+        assert s[mean].keys() == s[peak].keys()
+        assert all(0.0 < s[mean][k] < s[peak][k] for k in s[mean]), (mean, s[mean], s[peak])
+    # the arm's rise pitches the base: β is the most varying axis, as in the study's exp2_1
+    row = row_from_summary("exp2_1", s, load_scenario("exp2_1").study)
+    assert row["attitude_mean_axis"] == "beta" and row["torque_mean_joint"] in ("j2", "j3")
+    ours, theirs = markdown_table([row]).strip().splitlines()[2:4]
+    assert f"· mean {row['attitude_mean_rad']:.3f} β |" in ours
+    assert "0.083 j2 · mean 0.005 j2 |" in theirs and "0.535 β · mean 0.161 β |" in theirs
