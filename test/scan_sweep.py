@@ -55,9 +55,11 @@ class FirstView:
 
 
 def with_scan(cfg: ControllerConfig, joints, waypoints) -> ControllerConfig:
-    """``cfg`` with the first scan's joints (0-based indices) and waypoints replaced."""
+    """``cfg`` with the first scan's joints (0-based indices) and waypoints replaced, the light
+    base's too (its waypoints are of the same joints)."""
+    wps = tuple(tuple(map(float, w)) for w in waypoints)
     return dataclasses.replace(cfg, scan=dataclasses.replace(
-        cfg.scan, joints=tuple(joints), waypoints=tuple(tuple(map(float, w)) for w in waypoints)))
+        cfg.scan, joints=tuple(joints), waypoints=wps, light_waypoints=wps))
 
 
 def record_scan(scenario: str = "exp5_1", duration_s: float = 12.0, every_s: float = 0.05,
