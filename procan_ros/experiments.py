@@ -90,7 +90,7 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
 
 
 def _mean(value, name, fmt: str, scale: float = 1.0) -> str:
-    """" · mean V NAME" after a maximum (nothing when there is no mean)."""
+    """The text put after a maximum: " · mean V NAME" ("" when there is no mean)."""
     return "" if value is None else f" · mean {value * scale:{fmt}} {name or ''}".rstrip()
 
 
