@@ -89,6 +89,11 @@ def _f(value, fmt: str, scale: float = 1.0, suffix: str = "") -> str:
     return "—" if value is None else f"{value * scale:{fmt}}{suffix}"
 
 
+def _axis(name: Optional[str]) -> str:
+    """An attitude axis as the table writes it (α, β, γ; "" for None)."""
+    return AXIS_NAMES.get(name, name or "")
+
+
 def _mean(value, name, fmt: str, scale: float = 1.0) -> str:
     """The text put after a maximum: " · mean V NAME" ("" when there is no mean)."""
     return "" if value is None else f" · mean {value * scale:{fmt}} {name or ''}".rstrip()
@@ -123,8 +128,7 @@ def markdown_table(rows: Sequence[Dict]) -> str:
     lines = []
     for r in rows:
         s = r["study"] or {}
-        ax = AXIS_NAMES.get(r["attitude_axis"], r["attitude_axis"] or "")
-        axc = AXIS_NAMES.get(r.get("attitude_until_capture_axis"), r.get("attitude_until_capture_axis") or "")
+        ax, axc = _axis(r["attitude_axis"]), _axis(r.get("attitude_until_capture_axis"))
         lines.append(
             f"| {r['scenario']} | ours | {r['outcome']} | {_f(r['time_to_capture_s'], '.1f')} "
             f"| {_f(r['torque_max_nm'], '.3f')} {r['torque_joint'] or ''}"
@@ -133,11 +137,11 @@ def markdown_table(rows: Sequence[Dict]) -> str:
             f"{_mean(r.get('base_displacement_mean_m'), (r.get('base_displacement_mean_axis') or '').upper(), '.2f', 100)} "
             f"| {_f(r['attitude_max_rad'], '.3f')} {ax} "
             f"| {_f(r.get('attitude_until_capture_rad'), '.3f')} {axc}"
-            f"{_mean(r.get('attitude_mean_rad'), AXIS_NAMES.get(r.get('attitude_mean_axis'), r.get('attitude_mean_axis')), '.3f')} "
+            f"{_mean(r.get('attitude_mean_rad'), _axis(r.get('attitude_mean_axis')), '.3f')} "
             f"| {_f(r['energy_mah'], '.1f', suffix=' mAh')} / {_f(r['energy_j'], '.0f', suffix=' J')} "
             f"| {_f(r['reach_margin_m'], '+.3f')} | {_f(r.get('speed_max_ratio'), '.3f')} {r.get('speed_joint') or ''} "
             f"| {_f(r.get('contacts'), '.0f')} | {_f(r.get('self_overlap_m'), '.1f', 100)} |")
-        sax = AXIS_NAMES.get(s.get("attitude_axis"), s.get("attitude_axis") or "")
+        sax = _axis(s.get("attitude_axis"))
         lines.append(
             f"| | study | {s.get('outcome', '—')} | {_f(s.get('time_s'), '.1f')} "
             f"| {_f(s.get('torque_max_nm'), '.3f')} {s.get('torque_joint') or ''}"
