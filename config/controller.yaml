@@ -117,7 +117,15 @@ common:
     rescan_joints: [j4, j5]
     rescan_waypoints: [[0.0, -0.9], [0.0, -0.4], [0.7, -0.6], [0.7, -1.3], [0.0, -1.4], [-0.7, -1.3], [-0.7, -0.6]]
     speed_fraction: 0.8
-    gain: 3.0                       # 1/s, joint-space P gain towards the waypoint
+    # 1/s, joint-space P gain towards the waypoint (every scan of a base heavier than
+    # light_base_max_kg). Near each waypoint the slowest joints leave the speed_fraction cap for
+    # the gain's exponential tail, down to waypoint_tolerance_rad: at 10 the heavy look-out's views
+    # come 0.6-0.9 s sooner than at 3 (benchmarks/scan_coverage.py: exp4 and exp5_1 seen whole at
+    # 6.56 s, 7.46 and 7.20 at 3; exp2_1 and exp3 as before).
+    gain: 10.0
+    # The light base's scans: at 10, exp2's find on the rise came where no way back to the stowed
+    # fold kept 1.5 cm from its cube (world seeds 2 and 3: ABORT; docs/experiments-log.md)
+    light_gain: 3.0
     waypoint_tolerance_rad: 0.03
     timeout_s: 40.0
     keep_out_m: 0.3                 # lost with the TCP closer than this to the last fix: back off first

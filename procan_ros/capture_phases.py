@@ -6,7 +6,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   arrives; then check the target (at the base / beyond any reach → ABORT) and plan. The first
   scan sweeps the wrist to the front at the stowed fold, then raises the arm to a look-out fold
   (the wrist high behind the shoulder) whose wrist sweep sees targets close to the front whole
-  (a light base, ``scan.light_base_max_kg``, rises first: ``scan.light_waypoints``);
+  (a light base, ``scan.light_base_max_kg``, rises first: ``scan.light_waypoints``, at
+  ``scan.light_gain``);
   a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
   A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
   one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
@@ -211,8 +212,9 @@ class CaptureController:
         self.retract_pose = robot.pose(config.retract.pose)   # rad; see also retract.keep_joint_options
         self.reposition_pose = robot.pose(config.scan.reposition_pose) if config.scan.reposition_pose else None
         # the first scan's waypoints: a light base rises first (scan.light_base_max_kg)
-        self.scan_waypoints = config.scan.light_waypoints if self.base_mass <= config.scan.light_base_max_kg \
-            else config.scan.waypoints
+        light = self.base_mass <= config.scan.light_base_max_kg
+        self.scan_waypoints = config.scan.light_waypoints if light else config.scan.waypoints
+        self.scan_gain = config.scan.light_gain if light else config.scan.gain   # 1/s, every scan's
         # the approach plan, the retraction and the free-floating predictions
         self.motion_planner = MotionPlanner(robot, config, base_mass, self.model)
         # plans in a worker thread (real time: the cycle goes on, holding, while a plan takes
@@ -570,7 +572,7 @@ class CaptureController:
         full_goal = joints.copy()
         full_goal[idx] = goal
         rates = rmrc.joint_space_rates(joints, full_goal, self._speed_limit(inp.captured),
-                                       sc.speed_fraction, sc.gain, self.robot.joint_limit,
+                                       sc.speed_fraction, self.scan_gain, self.robot.joint_limit,
                                        self.cfg.rmrc.limit_stop_margin_rad)
         if self.reason.startswith("track lost near the target: backing off ("):
             self.reason = "track lost: scanning"

@@ -78,11 +78,12 @@ class ScanSettings:
     joints: Tuple[int, ...]                          # 0-based indices of the swept joints
     waypoints: Tuple[Tuple[float, ...], ...]         # angles (rad) of those joints
     light_base_max_kg: float                         # a base this light or lighter scans through ...
-    light_waypoints: Tuple[Tuple[float, ...], ...]   # ... these instead (the same joints)
+    light_waypoints: Tuple[Tuple[float, ...], ...]   # ... these instead (the same joints) ...
+    light_gain: float                                # ... with this joint-space P gain (1/s)
     rescan_joints: Tuple[int, ...]                   # the same, for a scan after a lost track
     rescan_waypoints: Tuple[Tuple[float, ...], ...]  # (the arm is wherever the track was lost)
     speed_fraction: float
-    gain: float
+    gain: float                   # 1/s, joint-space P gain towards the waypoint (a heavier base)
     waypoint_tolerance_rad: float
     timeout_s: float
     keep_out_m: float

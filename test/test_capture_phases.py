@@ -791,7 +791,7 @@ def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller
     then goes on from there (its front sweep)."""
     light = ROBOT.base_mass("light")
     c = CaptureController(ROBOT, CFG, light, reach=ReachBound(0.0, 0.560, np.zeros(6), np.zeros(6), light))
-    assert c.scan_waypoints == CFG.scan.light_waypoints
+    assert c.scan_waypoints == CFG.scan.light_waypoints and c.scan_gain == CFG.scan.light_gain
     q = dyn.configuration(joints=STOWED)
     for wp in ([0.0, 3.0, 0.5, 1.5708, 0.0, 0.0], [0.0, 3.0, 0.5, -1.5, 1.5, 0.0]):   # the rise, its second view
         q, _, _, _ = c.motion_planner.simulate_path(q, [np.array(wp)], ROBOT.velocity_limit)
@@ -811,7 +811,8 @@ def test_where_the_line_back_clips_the_cube_the_arm_retraces_the_rise(controller
                        base_quaternion=q[3:7], estimate=None, captured=False)
     rates, info = c._reposition(inp, q)
     assert info.get("repositioning") and np.allclose(np.sign(rates[3:5]), np.sign(c.reposition_vias[0][3:5] - joints[3:5]))
-    assert controller.scan_waypoints == CFG.scan.waypoints     # the heavy base: the front sweep first
+    assert controller.scan_waypoints == CFG.scan.waypoints     # the heavy base: the front sweep first ...
+    assert controller.scan_gain == CFG.scan.gain != CFG.scan.light_gain     # ... at its own gain
 
 
 def test_where_turning_the_whole_wrist_back_comes_too_close_its_joints_turn_one_at_a_time():

@@ -28,8 +28,8 @@ def heavy_scans():
 
 def test_the_look_out_sees_exp5_whole_before_the_cage_reaches_it(heavy_scans):
     """exp5's cube (0.25 m from the stowed camera) is seen whole from the look-out fold; the front
-    sweep before it comes no closer than 5 mm (1.4 cm measured; 2 mm with the 15 cm cage when the
-    sweep's j4 went on to 0.0 instead of stopping at 0.1)."""
+    sweep before it comes no closer than 5 mm (1.0 cm measured, 1.4 at the scan's former gain 3/s;
+    2 mm with the 15 cm cage when the sweep's j4 went on to 0.0 instead of stopping at 0.1)."""
     shipped, _ = heavy_scans
     v = first_view(shipped, _target("exp5_1"))
     assert v.time_s is not None and v.time_s < 10.0, v
@@ -46,12 +46,12 @@ def test_the_front_sweep_still_finds_exp2_1_first(heavy_scans):
 
 
 def test_the_wrist_only_sweep_reached_exp5_before_seeing_it(heavy_scans):
-    """The sweep this replaced came within 1 cm of exp5's cube (2.8 s) and never saw it whole
-    before (it hit it at 8.1 s)."""
+    """The sweep this replaced came within 1 cm of exp5's cube (2.8 s at the scan's former gain
+    3/s, 2.5 s at 10) and saw it whole only seconds later (6.9 s at 10; it hit it at 8.1 s)."""
     _, old = heavy_scans
     v = first_view(old, _target("exp5_1"))
     assert v.touched_at_s is not None and v.touched_at_s < 3.5, v
-    assert v.time_s is None or v.time_s > v.touched_at_s + 5.0
+    assert v.time_s is None or v.time_s > v.touched_at_s + 4.0
 
 
 @pytest.fixture(scope="module")
