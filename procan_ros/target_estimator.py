@@ -138,6 +138,7 @@ class SensorModel:
 
     pixel_std: float = 2.0           # box-edge noise (px), each edge independent
     laser_std: float = 0.002         # laser range noise (m)
+    box_centre_std: float = 0.005    # track start: the cube centre across the box centre's ray (m, at the target)
     size_gate_sigma: float = 3.0     # track start: laser used when within this many σ of the size estimate
     laser_clutter_prob: float = 0.05  # a finite reading that did not come from the cube
     laser_max_range: float = 2.0     # clutter readings uniform over [0, this] (m)
@@ -181,8 +182,12 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
     if source == "size" and (det.touches_border(k) if cut is None else cut):
         return None
     p_cam = ray_cam * r_centre
-    # covariance in a frame with z along the ray: lateral from pixel noise, depth from the range
-    lateral = r_centre * model.pixel_std / (0.5 * (k.fx + k.fy))
+    # covariance in a frame with z along the ray: depth from the range; lateral from pixel noise
+    # and from the silhouette's box not being centred on the centre's projection (by up to the
+    # cube's size across its nearer faces' perspective: model.box_centre_std). Without the
+    # latter, a track started at 0.23 m (exp1's first view) held its centre 12-17 mm off at
+    # σ 4-5 mm: the hypotheses whose attitude fits the box from that too-certain start won.
+    lateral = math.hypot(r_centre * model.pixel_std / (0.5 * (k.fx + k.fy)), model.box_centre_std)
     axis = ray_cam
     helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(axis, helper)

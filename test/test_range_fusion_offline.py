@@ -42,7 +42,9 @@ def test_the_sample_bag_re_filtered_matches_the_run_and_the_truth():
     assert figures["last_centre_error_mm"] < 5.0, figures
     assert figures["confident_and_wrong"] == 0, figures
     assert figures["centre_beyond_3_sigma"] < 0.05, figures
-    # a setting is tried on the same input: a filter that trusts its boxes 10× more is less honest
-    # about the centre (the test can fail)
-    sharp = [s for s in replay_range_fusion(SAMPLE, default_tracker(pixel_std=0.2, covariance_floor_m=1e-4))]
+    # a setting is tried on the same input: a filter that trusts its boxes 10× more, the track's
+    # start on the box centre's ray too, is less honest about the centre (the test can fail; with
+    # the start's box-centre σ kept, 0.10 of its estimates are beyond 3σ, without it 0.98)
+    sharp = [s for s in replay_range_fusion(SAMPLE, default_tracker(pixel_std=0.2, covariance_floor_m=1e-4,
+                                                                    box_centre_std=0.0))]
     assert honesty(sharp)["centre_beyond_3_sigma"] > 0.5 > figures["centre_beyond_3_sigma"]

@@ -69,9 +69,11 @@ def test_exact_orientation_hypotheses_are_overconfident_in_one_cloud_without_the
     finely than 1024 hypotheses sample it (~5° apart), the few best-fitting ones take the weight
     and their confident centres are off — in one cloud the 95 % ellipsoid misses the truth most of
     the time. Two independent clouds (``clouds=2``) settle on different few, and their
-    disagreement in the covariance covers the truth again."""
+    disagreement in the covariance covers the truth again. The track starts on the box centre's
+    ray taken as exact too (``box_centre_std`` 0, as before 2026-12-25): with the start's 5 mm
+    across, this sweep's one cloud holds the truth 100 % of the time even with exact orientations."""
     samples = run_sweep(seed=1, **SWEEP_2)
-    exact = dict(model=SensorModel(pixel_std=1.0, use_laser=False), orientation_std_rad=0.0)
+    exact = dict(model=SensorModel(pixel_std=1.0, use_laser=False, box_centre_std=0.0), orientation_std_rad=0.0)
     assert covered(evaluate(samples, TargetTracker(clouds=1, **exact))) < 0.9
     assert covered(evaluate(samples, TargetTracker(clouds=2, **exact))) >= 0.9
 

@@ -180,6 +180,34 @@ def test_a_drifting_target_is_tracked():
     assert np.linalg.norm(tracker.estimate().x[3:] - v) < 0.005
 
 
+def _one_view_track(seed, model):
+    """30 frames (2 s) of one static view, 0.23 m from a cube of a random attitude (exp1's first
+    view from the light base's rise), laser on it: (estimates with the truth beyond 3σ, estimates)."""
+    rng = np.random.default_rng(seed)
+    cube, centre = Rotation.random(random_state=seed).as_matrix(), np.array([0.3, 0.0, 0.2])
+    cam_p = centre - np.array([0.23, 0.0, 0.0])
+    tracker = TargetTracker(model=model, seed=seed)
+    beyond = used = 0
+    for i in range(30):
+        det, cam, las, reading = synth(rng, i / 15, centre, cube, cam_p, aim_error=0.01)
+        if tracker.add(Observation(i / 15, K, cam, det, las, reading)):
+            est = tracker.published()
+            used += 1
+            beyond += np.linalg.norm(est.position - centre) > 3 * math.sqrt(np.trace(est.covariance) / 3)
+    return beyond, used
+
+
+def test_a_track_started_from_one_close_view_is_honest_about_its_centre():
+    """The first box's centre is not the centre's projection (the silhouette's nearer faces look
+    larger), so the track's start takes the centre across its ray as uncertain by
+    ``SensorModel.box_centre_std``. Without it (0) the start was as certain as the pixel noise
+    (0.5 mm across at 0.23 m), the hypotheses whose attitude explains the box from there won,
+    and 27 of 600 estimates of these 20 views had the truth beyond 3σ (19 of 30 in one; 5 with
+    it). In the whole graph, exp1's first view held its centre 12-17 mm off at σ 4-5 mm."""
+    beyond, used = map(sum, zip(*(_one_view_track(seed, SensorModel()) for seed in range(20))))
+    assert used > 500 and beyond / used < 0.02
+
+
 def test_laser_off_the_box_falls_back_to_size():
     rng = np.random.default_rng(4)
     _, (det, cam, las, reading) = sweep(rng, n=1)[0][0], sweep(rng, n=1)[0][2]

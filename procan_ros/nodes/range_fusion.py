@@ -86,6 +86,9 @@ class RangeFusionNode(Node):
         model = SensorModel(
             pixel_std=positive("pixel_std_px", p("pixel_std_px", 2.0, "box-edge noise of the detector (px)")),
             laser_std=positive("laser_std_m", p("laser_std_m", 0.002, "laser range noise (m)")),
+            box_centre_std=positive("box_centre_std_m", p(
+                "box_centre_std_m", 0.005,
+                "track start: std of the cube centre across the box centre's ray (m; the box is not centred on the centre's projection)"), True),
             laser_clutter_prob=probability("laser_clutter_prob", p(
                 "laser_clutter_prob", 0.05, "probability that a finite reading did not come from the CubeSat")),
             laser_miss_prob=probability("laser_miss_prob", p(

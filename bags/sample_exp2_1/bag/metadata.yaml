@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 4640000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 2220
+  message_count: 2226
   topics_with_message_count:
   - topic_metadata:
       name: /diagnostics
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 59
+    message_count: 80
   - topic_metadata:
       name: /parameter_events
       type: rcl_interfaces/msg/ParameterEvent
@@ -94,8 +94,23 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204
-    message_count: 28
+    message_count: 0
   - topic_metadata:
       name: /power/battery
       type: sensor_msgs/msg/BatteryState
@@ -123,6 +138,21 @@ rosbag2_bagfile_information:
       type: rcl_interfaces/msg/Log
       serialization_format: cdr
       offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 10
+          nsec: 0
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
       - history: unknown
         depth: 0
         reliability: reliable
@@ -369,28 +399,6 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9
     message_count: 1
   - topic_metadata:
-      name: /detector/detections
-      type: sensor_msgs/msg/PointCloud2
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
-    message_count: 70
-  - topic_metadata:
       name: /controller/commands
       type: std_msgs/msg/Float64MultiArray
       serialization_format: cdr
@@ -435,8 +443,8 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
     message_count: 3
   - topic_metadata:
-      name: /target/estimate
-      type: geometry_msgs/msg/PoseWithCovarianceStamped
+      name: /detector/detections
+      type: sensor_msgs/msg/PointCloud2
       serialization_format: cdr
       offered_qos_profiles:
       - history: unknown
@@ -454,10 +462,10 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e
-    message_count: 93
+      type_description_hash: RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
+    message_count: 70
   - topic_metadata:
-      name: /target/estimate_world
+      name: /target/estimate
       type: geometry_msgs/msg/PoseWithCovarianceStamped
       serialization_format: cdr
       offered_qos_profiles:
@@ -499,7 +507,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-    message_count: 208
+    message_count: 221
   - topic_metadata:
       name: /tool/command
       type: std_msgs/msg/Bool
@@ -522,6 +530,28 @@ rosbag2_bagfile_information:
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9
     message_count: 1
+  - topic_metadata:
+      name: /target/estimate_world
+      type: geometry_msgs/msg/PoseWithCovarianceStamped
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e
+    message_count: 93
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -532,7 +562,7 @@ rosbag2_bagfile_information:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 4640000000
-    message_count: 2220
+    message_count: 2226
   custom_data:
     procan_ros.recorder.image_max_rate_hz: '0.5'
     procan_ros.recorder.throttled_topics: '{"/camera/image_raw": 67}'
