@@ -48,7 +48,9 @@ common:
 
   estimate:
     stale_after_s: 0.4              # no fresh estimate for this long: hold (zero rates)
-    lost_after_s: 2.0               # ...for this long: track lost, back to SCAN
+    lost_after_s: 2.0               # ...for this long: track lost, back to SCAN (in SERVO from the
+    #                                 arrival at the pre-capture pose if later: after a blind transit
+    #                                 the view from there gets its chance first)
     max_position_std_m: 0.05        # an estimate with a larger σ (sqrt of the largest eigenvalue) is ignored
     position_filter_s: 0.1          # first-order smoothing of the fix (world); range fusion already filters
     velocity_filter_s: 0.3          # first-order filter of the target's velocity (world)

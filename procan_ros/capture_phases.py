@@ -41,7 +41,8 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
 
 Estimates: a stale, NaN, untracked or too uncertain estimate is ignored; without a fresh fix the
 arm holds (zero rates, through the acceleration limiter: never a jump) and after
-``estimate.lost_after_s`` goes back to SCAN. Close to the target (inside the cage's clear depth)
+``estimate.lost_after_s`` goes back to SCAN (in SERVO counted from the arrival at the pre-capture
+pose, which looks at the target again after a blind transit, when the fix is older). Close to the target (inside the cage's clear depth)
 the last world fix is kept for ``servo.blind_advance_s`` (the camera cannot see a cube that fills
 its view). The fix's velocity (a drifting target) is learnt only from consecutive fixes whose σ
 are both within ``estimate.velocity_max_std_m``: a track converging from an uncertain first view
@@ -241,6 +242,7 @@ class CaptureController:
         self.plan_target: Optional[np.ndarray] = None    # the target last planned (or re-planned) for
         self.plan_origin: Optional[np.ndarray] = None    # the target the plan being followed was made for
         self.d_ref = 0.0
+        self.arrived_at: Optional[float] = None      # SERVO: when the approach reached the pre-capture pose (s)
         self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
         self.scan_index = 0
@@ -712,12 +714,21 @@ class CaptureController:
         return rates
 
     def _hold_or_scan(self, inp, problem) -> Tuple[np.ndarray, dict]:
-        """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump)."""
+        """No fresh fix: hold still; after ``lost_after_s`` go back to SCAN (never a jump).
+
+        In SERVO that time counts from the arrival at the pre-capture pose when the fix is
+        older: a blind transit (the camera looking away, ``approach.blind_s``) ends where the
+        camera looks at the target again, and the view from there gets its chance before the
+        scan (exp1, world seed 3: the arm arrived with the fix 3.9 s old and went to SCAN in
+        the same cycle; the rescan's new track settled 1 cm off and the re-plan grazed the cube)."""
         now = inp.time
         lost_after = self.cfg.estimate.lost_after_s
+        silent = self._fix_age(now)
         if self.phase == Phase.APPROACH:
             lost_after += self._approach_blind_s(now)
-        if self._fix_age(now) > lost_after:
+        elif self.phase in (Phase.SERVO, Phase.CAPTURE) and self.arrived_at is not None:
+            silent = min(silent, now - self.arrived_at)
+        if silent > lost_after:
             self.tool_close = False
             self._enter(Phase.SCAN, now, f"track lost ({problem or 'no fresh estimate'}): scanning")
             self.scan_index = 0
@@ -786,6 +797,7 @@ class CaptureController:
         at_goal = not self.plan.via and np.max(np.abs(joints - self.plan.pre_joints)) < ap.via_tolerance_rad
         if (err < ap.arrive_position_m and ang < ap.arrive_axis_rad) or at_goal:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
+            self.arrived_at = now
             self.d_ref = self.plan.standoff
             self.pid.reset()
             self.rel_velocity = None

@@ -37,7 +37,9 @@ else clutter; +inf: no return; NaN: a dropout, no information), or both. Modes: 
 centre is used (bearing). Outliers (a false-positive box) fail a χ² gate on the best hypothesis.
 Measurements may arrive late and out of order: the tracker keeps a short history and re-filters
 from the last state before an old one. The track is lost after ``lost_timeout`` s without an
-accepted detection.
+accepted detection (up to ``confident_lost_timeout`` s while the centre's σ predicted from the
+last one stays within ``confident_std_m``: a still target seen well is kept through a blind
+transit).
 
 The first detection starts the track with :func:`centre_measurement` (box-centre bearing, range
 from the laser when it hits the box, else from the apparent size).
@@ -361,6 +363,16 @@ class TargetTracker:
     accel_std: float = 0.0002        # process noise: white acceleration (m/s²); a free CubeSat only drifts
     gate_prob: float = 0.999         # χ² gate of a detection (on the best hypothesis)
     lost_timeout: float = 2.0        # s without an accepted detection (or a laser reading on the cube)
+    # ... this long (s) while the centre's σ predicted from the last sighting stays within
+    # confident_std_m (m, largest axis; a still target seen long has a small velocity σ): it outlives the controller's blind transit (approach.blind_s beyond the plan's,
+    # the camera looking away), so the pre-capture pose's first boxes, cut by the cage, update
+    # the track where they could not start one (exp1, world seed 3: 3.9 s blind, lost at 2 s,
+    # back to SCAN). A cube that moved meanwhile is gated out and restarts the track
+    # (max_gated_in_a_row). An unconfident track is not kept longer: exp2's from the rise (8 mm
+    # off at σ 7 mm), kept through the retrace, was updated only by boxes the image border cut
+    # and planned on unconverged (2 contacts), where a new track from the front sweep converges.
+    confident_lost_timeout: float = 8.0
+    confident_std_m: float = 0.004
     laser_keeps_track: bool = True   # a laser reading explained by the cube (P > 0.9) keeps the track alive
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
@@ -394,14 +406,36 @@ class TargetTracker:
     last_info: Optional[UpdateInfo] = None
     _gated_run: int = 0
     _gated_whole_run: int = 0   # ... of boxes all inside the image (a laser reading does not reset it)
+    _sighting: Optional[Tuple[float, np.ndarray]] = None   # (stamp s, centre-velocity covariance 6×6) then
     _log: List[Tuple[float, Observation]] = field(default_factory=list)
     _states: List[Optional[TrackState]] = field(default_factory=list)  # state after each logged observation
     _base: Optional[TrackState] = None  # state before the first logged observation
 
     # --- public API -----------------------------------------------------------------------
     def tracking(self, now: float) -> bool:
-        return self.state is not None and self.last_accepted is not None \
-            and now - self.last_accepted <= self.lost_timeout
+        if self.state is None or self.last_accepted is None:
+            return False
+        gap = now - self.last_accepted
+        if gap <= self.lost_timeout:
+            return True
+        return gap <= self.confident_lost_timeout and self.predicted_std(now) <= self.confident_std_m
+
+    def predicted_std(self, now: float) -> float:
+        """The centre's σ (m, largest axis, no model-error floor) predicted to ``now`` from the
+        last sighting (constant velocity, as :meth:`_predict`); inf without one."""
+        if self._sighting is None:
+            return math.inf
+        stamp, p = self._sighting
+        dt = max(0.0, now - stamp)
+        pc = p[:3, :3] + dt * (p[:3, 3:] + p[3:, :3]) + dt ** 2 * p[3:, 3:] \
+            + dt ** 4 / 4 * self.accel_std ** 2 * np.eye(3)
+        return math.sqrt(max(float(np.linalg.eigvalsh(pc).max()), 0.0))
+
+    def _sighted(self, stamp: float) -> None:
+        """An accepted detection (or a laser reading on the cube) at ``stamp``: the track is seen."""
+        if self.last_accepted is None or stamp >= self.last_accepted:
+            self.last_accepted = stamp
+            self._sighting = (self.state.stamp, self.state.p.copy())
 
     def add(self, obs: Observation) -> bool:
         """Apply an observation (any order). Returns True when it was used (a detection that
@@ -441,7 +475,7 @@ class TargetTracker:
         if info.accepted:
             self.accepted += 1
             if obs.detection is not None:
-                self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
+                self._sighted(obs.stamp)
             if info.laser_on_target is not None and info.laser_on_target > 0.5:
                 self.laser_used += 1
             if info.laser_on_target is not None and info.laser_on_target > 0.9:
@@ -457,7 +491,7 @@ class TargetTracker:
                 if obs.detection is None and self.laser_keeps_track:
                     # close in, the cube overfills the image and the detector loses it; a reading
                     # the filter explains by the cube still shows it is there
-                    self.last_accepted = max(self.last_accepted or -math.inf, obs.stamp)
+                    self._sighted(obs.stamp)
         else:
             self.rejected += 1
         return info.accepted
@@ -492,6 +526,7 @@ class TargetTracker:
     def reset(self) -> None:
         self.state = None
         self.last_accepted = None
+        self._sighting = None
         self._gated_run = self._gated_whole_run = 0
         self._log, self._states, self._base = [], [], None
 

@@ -600,6 +600,49 @@ def test_a_long_transit_keeps_the_world_fix_of_a_still_target():
     assert [p for _, p, _ in c.events][:2] == ["APPROACH", "SERVO"], c.events
 
 
+def _blind_arrival(cfg):
+    """A controller and plant just arrived in SERVO from a transit during which nothing was
+    seen (the fix older than ``estimate.lost_after_s``)."""
+    c = CaptureController(ROBOT, cfg, HEAVY, reach=REACH)
+    plant = KinematicPlant(c, STOWED)
+    out = plant.step()
+    while out.phase == "SCAN":
+        out = plant.step()
+    last_fix = plant.t
+    while out.phase == "APPROACH":
+        out = plant.step(est=None)                 # nothing seen during the transit
+    assert out.phase == "SERVO", c.events
+    assert plant.t - last_fix > cfg.estimate.lost_after_s   # the fix is older than the lost time
+    return c, plant, out
+
+
+def test_after_a_blind_transit_the_pre_capture_view_gets_its_chance_before_the_scan():
+    """exp1, world seed 3: the arm reached the pre-capture pose with the fix 3.9 s old and went
+    back to SCAN in the same cycle. Now SERVO holds there for ``estimate.lost_after_s`` from the
+    arrival: a track seen again in that time is servoed on; one not seen then is scanned for."""
+    cfg = replace(CFG, approach=replace(CFG.approach, blind_s=10.0))
+    c, plant, out = _blind_arrival(cfg)
+    arrived = plant.t
+    while plant.t - arrived < cfg.estimate.lost_after_s - 2 * DT:
+        out = plant.step(est=None)
+        assert out.phase == "SERVO", (plant.t - arrived, c.events)
+        assert np.allclose(out.rates, 0.0, atol=1e-9) or out.reason.startswith("holding"), out.reason
+    out = plant.step()                             # seen again from the pre-capture pose
+    assert out.phase == "SERVO" and not out.reason.startswith("holding"), out.reason
+    for _ in range(20):
+        out = plant.step()
+    assert out.phase in ("SERVO", "CAPTURE", "RETRACT"), c.events
+    assert "SCAN" not in [p for _, p, _ in c.events[1:]], c.events
+
+    # not seen from there either: SCAN once lost_after_s has passed since the arrival
+    c, plant, out = _blind_arrival(cfg)
+    arrived = plant.t
+    while out.phase == "SERVO":
+        out = plant.step(est=None)
+    assert out.phase == "SCAN"
+    assert cfg.estimate.lost_after_s <= plant.t - arrived <= cfg.estimate.lost_after_s + 2 * DT
+
+
 def test_tilt_levels_compared_by_score():
     """Every tilt level up to the last extra tilt is planned and the lowest score (duration +
     rotation_cost × predicted rotation) wins, so it is never worse than taking the first feasible

@@ -267,7 +267,7 @@ def test_measurements_out_of_order_give_the_same_estimate():
 
 def test_track_is_lost_after_the_timeout_and_restarts():
     rng = np.random.default_rng(7)
-    tracker = TargetTracker(lost_timeout=1.0)
+    tracker = TargetTracker(lost_timeout=1.0, confident_lost_timeout=1.0)  # the confident track too
     data = sweep(rng, n=30)
     run(tracker, data)
     t_last = data[-1][0]
@@ -280,6 +280,46 @@ def test_track_is_lost_after_the_timeout_and_restarts():
     e = st.x[:3] - truth
     assert np.linalg.norm(e) < 0.04  # one view: the orientation leaves ±2 cm of depth open
     assert e @ np.linalg.solve(st.p[:3, :3], e) < 16.3
+
+
+def test_a_track_outlives_a_blind_transit_and_a_moved_cube_still_restarts_it():
+    """The controller keeps a still target's world fix through the approach's blind transit
+    (exp1, world seed 3: 3.9 s without a box) and looks at it again from the pre-capture pose;
+    with the track lost after 2 s, the views from there (boxes cut by the cage) could not start
+    a new one. A confident track (centre σ within ``confident_std_m``) is kept for
+    ``confident_lost_timeout``: the first box after the gap updates the same track. A cube that
+    moved meanwhile is still found again: its boxes are gated out and, after
+    ``max_gated_in_a_row``, restart the track there. An unconfident track is lost after
+    ``lost_timeout`` as before."""
+    rng = np.random.default_rng(7)
+    data = sweep(rng, n=30)
+    t_last = data[-1][0]
+    one_view = TargetTracker()
+    run(one_view, data[-1:])
+    assert one_view.tracking(data[-1][0] + 1.5) and not one_view.tracking(data[-1][0] + 2.5)
+    data = sweep(rng, n=60)                          # 4 s: its velocity is known to 0.5 mm/s
+    t_last = data[-1][0]
+    tracker = TargetTracker()
+    run(tracker, data)
+    assert tracker.predicted_std(t_last + 4.5) <= tracker.confident_std_m < tracker.predicted_std(t_last + 7.0)
+    assert not tracker.tracking(t_last + 7.0)        # an old fix's prediction is not kept
+    updates = tracker.estimate().updates
+    centre = data[-1][1]
+    cam_p = centre + np.array([-0.29, 0.0, -0.05])
+    det, cam, _, _ = synth(rng, t_last + 4.5, centre, SWEEP_CUBE_ROT, cam_p)
+    assert tracker.tracking(t_last + 4.5)
+    assert tracker.add(Observation(t_last + 4.5, K, cam, det))
+    assert tracker.restarts == 0 and tracker.estimate().updates == updates + 1   # the same track
+    assert np.linalg.norm(tracker.published().position - centre) < 0.005
+
+    moved = centre + np.array([0.0, 0.06, 0.0])      # pushed 6 cm while unseen
+    t = t_last + 5.0
+    for i in range(tracker.max_gated_in_a_row + 3):
+        det, cam, _, _ = synth(rng, t, moved, SWEEP_CUBE_ROT, cam_p)
+        tracker.add(Observation(t, K, cam, det))
+        t += 1 / 15
+    assert tracker.restarts == 1
+    assert np.linalg.norm(tracker.published().position - moved) < 0.03
 
 
 def test_nan_and_cut_boxes_are_rejected():
@@ -299,7 +339,7 @@ def test_nan_and_cut_boxes_are_rejected():
 def test_laser_on_the_cube_keeps_the_track_when_the_detector_loses_it(keeps):
     data = sweep(np.random.default_rng(9), n=80)
     obs = observations(data)
-    tracker = TargetTracker(lost_timeout=1.0, laser_keeps_track=keeps)
+    tracker = TargetTracker(lost_timeout=1.0, confident_lost_timeout=1.0, laser_keeps_track=keeps)
     for o in obs[:30]:
         tracker.add(o)
     for o in obs[30:]:  # close in: no boxes any more, the laser still on the cube

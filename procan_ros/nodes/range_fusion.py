@@ -104,6 +104,11 @@ class RangeFusionNode(Node):
         self.tracker = TargetTracker(
             model=model, hypotheses=hyp, clouds=clouds,
             lost_timeout=positive("lost_timeout_s", p("lost_timeout_s", 2.0, "track lost after this long without a detection (s)")),
+            confident_lost_timeout=positive("confident_lost_timeout_s", p(
+                "confident_lost_timeout_s", 8.0,
+                "... up to this long while the centre sigma predicted from the last sighting stays within confident_std_m (s)")),
+            confident_std_m=positive("confident_std_m", p(
+                "confident_std_m", 0.004, "predicted centre sigma (largest axis) up to which a track is kept confident_lost_timeout_s (m)"), True),
             laser_keeps_track=bool(p("laser_keeps_track", True, "a laser reading on the cube also keeps the track alive")),
             history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
             accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
