@@ -364,8 +364,9 @@ class TargetTracker:
     gate_prob: float = 0.999         # χ² gate of a detection (on the best hypothesis)
     lost_timeout: float = 2.0        # s without an accepted detection (or a laser reading on the cube)
     # ... this long (s) while the centre's σ predicted from the last sighting stays within
-    # confident_std_m (m, largest axis; a still target seen long has a small velocity σ): it outlives the controller's blind transit (approach.blind_s beyond the plan's,
-    # the camera looking away), so the pre-capture pose's first boxes, cut by the cage, update
+    # confident_std_m (m, largest axis; a still target seen long has a small velocity σ): it
+    # outlives the controller's blind transit (approach.blind_s beyond the plan's, the camera
+    # looking away), so the pre-capture pose's first boxes, cut by the cage, update
     # the track where they could not start one (exp1, world seed 3: 3.9 s blind, lost at 2 s,
     # back to SCAN). A cube that moved meanwhile is gated out and restarts the track
     # (max_gated_in_a_row). An unconfident track is not kept longer: exp2's from the rise (8 mm
