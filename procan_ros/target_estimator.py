@@ -305,6 +305,21 @@ def _normalise(log_w: np.ndarray, clouds: int, prior: np.ndarray) -> np.ndarray:
     return out.reshape(-1)
 
 
+def _predicted_covariance(ps: np.ndarray, dt: float, accel_std: float, c: slice = C, v: slice = V) -> np.ndarray:
+    """F P Fᵀ + Q of the constant-velocity model over ``dt`` (s): F = I + dt (centre ``c`` ←
+    velocity ``v``), Q from white acceleration ``accel_std`` (m/s²); ``ps`` (..., n, n), copied."""
+    ps = ps.copy()
+    ps[..., c, :] += dt * ps[..., v, :]  # rows, then columns
+    ps[..., :, c] += dt * ps[..., :, v]
+    a2 = accel_std ** 2
+    i3 = np.eye(3)
+    ps[..., c, c] += dt ** 4 / 4 * a2 * i3
+    ps[..., c, v] += dt ** 3 / 2 * a2 * i3
+    ps[..., v, c] += dt ** 3 / 2 * a2 * i3
+    ps[..., v, v] += dt ** 2 * a2 * i3
+    return ps
+
+
 def _collapse(w: np.ndarray, xk: np.ndarray, pk: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Moment-match a Gaussian mixture (weights (N,), means (N, 6), covariances (N, 6, 6))."""
     x = w @ xk
@@ -426,11 +441,9 @@ class TargetTracker:
         last sighting (constant velocity, as :meth:`_predict`); inf without one."""
         if self._sighting is None:
             return math.inf
-        stamp, p = self._sighting
-        dt = max(0.0, now - stamp)
-        pc = p[:3, :3] + dt * (p[:3, 3:] + p[3:, :3]) + dt ** 2 * p[3:, 3:] \
-            + dt ** 4 / 4 * self.accel_std ** 2 * np.eye(3)
-        return math.sqrt(max(float(np.linalg.eigvalsh(pc).max()), 0.0))
+        stamp, p = self._sighting     # centre 0:3, velocity 3:6
+        p = _predicted_covariance(p, max(0.0, now - stamp), self.accel_std, slice(0, 3), slice(3, 6))
+        return math.sqrt(max(float(np.linalg.eigvalsh(p[:3, :3]).max()), 0.0))
 
     def _sighted(self, stamp: float) -> None:
         """An accepted detection (or a laser reading on the cube) at ``stamp``: the track is seen."""
@@ -581,17 +594,9 @@ class TargetTracker:
         dt = max(0.0, t - st.stamp)
         xs = st.xs.copy()
         xs[:, C] += dt * xs[:, V]
-        ps = st.ps.copy()               # F P Fᵀ with F = I + dt (centre ← velocity):
-        ps[:, C, :] += dt * ps[:, V, :]  # rows, then columns
-        ps[:, :, C] += dt * ps[:, :, V]
-        a2 = self.accel_std ** 2
-        i3 = np.eye(3)
-        ps[:, C, C] += dt ** 4 / 4 * a2 * i3
-        ps[:, C, V] += dt ** 3 / 2 * a2 * i3
-        ps[:, V, C] += dt ** 3 / 2 * a2 * i3
-        ps[:, V, V] += dt ** 2 * a2 * i3
+        ps = _predicted_covariance(st.ps, dt, self.accel_std)
         if diffuse:
-            ps[:, TH, TH] += self.rotation_diffusion ** 2 * dt * i3
+            ps[:, TH, TH] += self.rotation_diffusion ** 2 * dt * np.eye(3)
         return TrackState(t, xs, ps, st.rotations, st.log_w, st.updates)
 
     def _start(self, obs: Observation) -> Optional[TrackState]:
