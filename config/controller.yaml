@@ -18,8 +18,14 @@ common:
     # velocity per joint rate (−H_b⁻¹H_bm rows 3..5), so the redundancy turns the base least.
     joint_weights: [1.0, 1.0, 1.0, 1.0, 0.3, 0.3]
     base_rotation_weight: 20.0      # μ (dimensionless); 0 = plain least norm
-    # Damped least squares: λ² = λmax²(1 − (σmin/ε)²) for σmin < ε.
-    damping_max: 0.03
+    # Damped least squares: λ² = λmax²(1 − (σmin/ε)²) for σmin < ε. σ is of the weighted
+    # Jacobian J W^-½, which the base-rotation weight shrinks: on the light base two of its
+    # linear σ lie at 0.02-0.04 all through exp1's servo leg, and at λmax 0.03 the realised TCP
+    # velocity fell 35 % short of the command, the vertical with the wrong sign (the cube 8.6 mm
+    # off the tool axis, a cage panel on it; the full 6-row task has no redundancy, so the
+    # damping is all that the weight changes there). At 0.01 it is realised within a few mm/s;
+    # the singularity slow-down and stop (κ 17 / 30) and the speed caps bound the rates.
+    damping_max: 0.01
     sigma_threshold: 0.04
     # Condition number κ of the task Jacobian (angular rows × condition_length_m); MoveIt Servo's
     # 17 / 30: scale down between them, stop beyond, only when the command raises κ.
@@ -216,6 +222,13 @@ common:
     replan_shift_m: 0.02            # the target estimate moved this far (world): plan again ...
     plan_max_std_m: 0.006           # ... if it is this certain (σ, largest axis; also needed for the first plan)
     replan_abort_shift_m: 0.08      # ... and when no new plan is found: keep the old one (SERVO corrects) unless it moved this far
+    # A new plan found for a shift below replan_abort_shift_m replaces the one being followed only
+    # if its predicted base rotation is at most this much above that plan's, or if the rest of
+    # that plan's path would come within clearance_m of the cube where it is now estimated;
+    # otherwise the plan is kept and SERVO corrects the shift, as after a failed re-plan (exp1,
+    # world seed 1: a 2.0 cm shift mid-transit re-planned 1.204 -> 1.708 rad predicted, and the
+    # base turned 1.68 rad until the capture).
+    replan_rotation_margin_rad: 0.1
     predict_step_s: 0.1             # free-floating path prediction step
     predict_iterations: 3           # re-solve the pre-capture pose for the predicted base pose this often
     # ... and on, up to predict_iterations_max, while the path's predicted end is still further
@@ -280,6 +293,12 @@ common:
     retreat_clearance_m: 0.001
     clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
     advance_speed_m_s: 0.06         # depth reference ramp
+    # ... where the joints' speed caps bind, times the share of the last cycle's advance the RMRC
+    # realised (the alignment across the axis goes first: rmrc.resolve_rates_advance_last), at
+    # least this: a ramp that runs ahead of a speed-limited arm adds its lead to the command
+    # (exp1 world seed 1 at 6 cm/s and λ 0.03: the reference 2.5 cm ahead of the arm). Not in the
+    # GJM's slow-down, where the arm is meant to stop short (exp1: 1.0 s later to the capture).
+    advance_min_scale: 0.25
     retreat_speed_m_s: 0.03
     # The ramp's rate is fed forward (1: all of it): a PID alone trails a ramp by rate / kp (5 cm
     # at kp 1.2), and the last 4-5 cm then close exponentially (exp5_1: 2 s after the ramp ended).

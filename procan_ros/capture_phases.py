@@ -242,6 +242,7 @@ class CaptureController:
         self.plan_target: Optional[np.ndarray] = None    # the target last planned (or re-planned) for
         self.plan_origin: Optional[np.ndarray] = None    # the target the plan being followed was made for
         self.d_ref = 0.0
+        self.rate_scale = 1.0    # SERVO: the share of the last cycle's advance the RMRC realised (speed-limited)
         self.arrived_at: Optional[float] = None      # SERVO: when the approach reached the pre-capture pose (s)
         self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
@@ -747,6 +748,29 @@ class CaptureController:
         pre-capture pose looks at the target again; the approach timeout still applies)."""
         return self.cfg.approach.blind_s + max(self.plan.duration, now - self.phase_since)
 
+    def _keeps_plan_for_shift(self, plan: Plan, target: np.ndarray, inp: ControlInput,
+                              moved: float) -> Optional[str]:
+        """Why the plan being followed is kept although ``plan`` was found for the target's new
+        estimate ``target`` (m, world), which has moved ``moved`` (m) from where that plan was
+        made for; None: take ``plan``. Kept for a shift within ``approach.replan_abort_shift_m``
+        when ``plan``'s predicted base rotation is more than ``approach.replan_rotation_margin_rad``
+        above the current plan's (its prediction, or what the rest of its path is predicted to
+        turn from here, whichever is larger) and the rest of its path keeps ``approach.clearance_m``
+        from the cube at ``target``: SERVO corrects the shift, as after a failed re-plan (exp1,
+        world seed 1: a 2.0 cm shift 1.1 s into the transit re-planned 1.204 -> 1.708 rad)."""
+        ap = self.cfg.approach
+        if moved > ap.replan_abort_shift_m or \
+                plan.predicted_rotation <= self.plan.predicted_rotation + ap.replan_rotation_margin_rad:
+            return None
+        q0, _, limit = self._plan_inputs(inp)
+        rest = list(self.plan.via) + [self.plan.pre_joints]
+        _, rot, clear, _ = self.motion_planner.simulate_path(q0, rest, limit, target, target_axes=self.target_axes)
+        current = max(self.plan.predicted_rotation, rot)
+        if clear < ap.clearance_m or plan.predicted_rotation <= current + ap.replan_rotation_margin_rad:
+            return None
+        return (f"would turn the base {plan.predicted_rotation:.3f} rad (the plan {current:.3f}; "
+                f"its path clears the cube by {clear * 100:.1f} cm)")
+
     def _approach(self, inp, q, qd, rot, problem):
         now = inp.time
         ap = self.cfg.approach
@@ -777,8 +801,11 @@ class CaptureController:
                 self._enter(Phase.ABORT, now, f"no feasible approach after the target moved "
                                               f"{max(shift, drift) * 100:.1f} cm")
                 return np.zeros(N_JOINTS), {}
+            kept = None if plan is None else self._keeps_plan_for_shift(plan, target, inp, max(shift, drift))
             if plan is None:  # a small shift: the old plan still ends near it, SERVO corrects the rest
                 self.events.append((now, self.phase.value, f"re-plan for a {shift * 100:.1f} cm shift failed: keeping the plan"))
+            elif kept is not None:
+                self.events.append((now, self.phase.value, f"re-plan for a {shift * 100:.1f} cm shift {kept}: keeping the plan"))
             else:
                 self.plan, self.plan_origin = plan, target.copy()
                 self.events.append((now, self.phase.value, f"re-planned for a {shift * 100:.1f} cm shift: "
@@ -799,6 +826,7 @@ class CaptureController:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
             self.arrived_at = now
             self.d_ref = self.plan.standoff
+            self.rate_scale = 1.0
             self.pid.reset()
             self.rel_velocity = None
             return self._servo(inp, q, qd, rot, problem)
@@ -876,6 +904,12 @@ class CaptureController:
         clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
         advance_speed = sv.advance_speed_m_s if self.plan.advance_speed is None else self.plan.advance_speed
+        # no faster than the arm advanced in the last cycle where its speed caps bound it (the
+        # share of the advance the RMRC realised): a ramp that runs ahead of a speed-limited arm
+        # adds its lead to the depth command (exp1 world seed 1 at 6 cm/s: the arm at 4.5 cm/s,
+        # the reference 2.5 cm ahead); at least servo.advance_min_scale of it, so that the ramp
+        # still ends where the alignment alone takes every cap
+        advance_speed *= max(self.rate_scale, sv.advance_min_scale)
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - advance_speed * dt)
         elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < clear_depth:
@@ -902,9 +936,15 @@ class CaptureController:
         if speed > sv.max_speed_m_s:
             v *= sv.max_speed_m_s / speed
         w = rmrc.rotation_rate(trot, cage_rot, sv.axis_gain, sv.max_axis_rate_rad_s)
-        res = rmrc.resolve_rates(self.model, self.data, q, v, w, settings=self.cfg.rmrc,
-                                 speed_limit=self._speed_limit(inp.captured),
-                                 joint_limit=self.robot.joint_limit, mode="full")
+        # the advance gives way first where the joints' speed caps bind: the alignment across
+        # the approach axis keeps its speed (the uniform scaling starved it: exp1 world seed 1)
+        res, share = rmrc.resolve_rates_advance_last(
+            self.model, self.data, q, v, w, a, settings=self.cfg.rmrc,
+            speed_limit=self._speed_limit(inp.captured), joint_limit=self.robot.joint_limit, mode="full")
+        # the ramp waits for an arm its speed caps hold back; not in the GJM's slow-down, where
+        # the arm is meant to stop short and the ramp at the cube lets the stationary test close
+        # (exp1 at λ 0.01: 1.0 s later to the capture with the ramp slowed there too)
+        self.rate_scale = share if res.status == "speed_limited" else 1.0
         # the relative velocity low-passed as a vector, then its norm: the servos move the joints
         # in PWM steps, so the measured rates jump between 0 and a few tenths of a rad/s, and
         # joints that step in turn while their TCP motions cancel (J1 against J4 in exp5_1's leg)

@@ -126,6 +126,7 @@ class ApproachSettings:
     replan_shift_m: float
     plan_max_std_m: float                 # plan and re-plan only on an estimate this certain (σ, largest axis)
     replan_abort_shift_m: float
+    replan_rotation_margin_rad: float     # a re-plan for a shift below that replaces the plan only if it turns the base at most this much more
     predict_step_s: float
     predict_iterations: int
     predict_iterations_max: int           # more re-solves while a path's predicted end misses the pre-capture pose
@@ -153,6 +154,7 @@ class ServoSettings:
     retreat_clearance_m: float    # ... and backs off below this (inside the clear depth)
     clear_depth_m: float
     advance_speed_m_s: float
+    advance_min_scale: float      # a speed-limited arm's ramp follows its realised share of the advance, down to this
     retreat_speed_m_s: float
     depth_feedforward: float      # 0-1: this share of the depth reference's rate is fed forward
     blind_advance_s: float
@@ -384,6 +386,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                                          for i, w in enumerate(seeds))},
                       speed_fraction={"positive": True, "upper": 1.0},
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
+                      replan_rotation_margin_rad={"nonneg": True},
                       blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
                       predict_iterations_max={"positive": True, "integer": True},
@@ -401,7 +404,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",
                    {k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
-                   blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0})
+                   blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0},
+                   advance_min_scale={"positive": True, "upper": 1.0})
     if servo.retreat_clearance_m > servo.advance_clearance_m:
         raise ConfigError(f"servo.retreat_clearance_m ({servo.retreat_clearance_m}) must not exceed "
                           f"servo.advance_clearance_m ({servo.advance_clearance_m})")

@@ -29,7 +29,8 @@ Besides the plain law, :func:`resolve_rates` applies, in this order:
    outwards is frozen and the task re-solved without it (saturation in the null space); inside
    ``limit_slow_zone_rad`` its outward rate is capped in proportion to the distance left;
 6. uniform scaling so that no |θ̇_j| exceeds ``speed_fraction`` · ω_j (ω, or ω40 with the
-   payload): the TCP keeps its direction.
+   payload): the TCP keeps its direction (:func:`resolve_rates_advance_last`: the advance along
+   the tool axis gives way first, the alignment across it keeps its speed).
 """
 from __future__ import annotations
 
@@ -381,6 +382,48 @@ def resolve_rates(model: pin.Model, data: pin.Data, q, linear, angular=None, *,
     return RmrcResult(rates=rates, tcp_twist=gjm @ rates, base_angular_velocity=bmap @ rates,
                       condition=kappa, damping=lam, scale=sing * speed, frozen=frozen,
                       status=status, flags=tuple(dict.fromkeys(flags)))
+
+
+def resolve_rates_advance_last(model: pin.Model, data: pin.Data, q, linear, angular, axis, *,
+                               settings: RmrcSettings, speed_limit: np.ndarray, joint_limit: float,
+                               mode: str = "full") -> Tuple[RmrcResult, float]:
+    """:func:`resolve_rates` for ``linear`` (m/s, world) and ``angular`` (rad/s, world) where,
+    when only the joints' speed caps bind (status ``speed_limited``), the part of ``linear``
+    along the unit ``axis`` (the advance) gives way first: the rates are those of the rest (the
+    alignment across the axis and the rotation) plus the largest share s in [0, 1] of the
+    advance's that keeps every joint within its cap, instead of the whole command scaled
+    uniformly. The law is linear in the command there (the same Jacobian, damping and active
+    joints); when the rest alone exceeds the caps it is scaled and s = 0. Any other status
+    (singular, slow-down, joint limit): the plain :func:`resolve_rates`, s = its scale.
+
+    Returns (the result, s: the share of the advance that is realised)."""
+    kw = dict(settings=settings, speed_limit=speed_limit, joint_limit=joint_limit, mode=mode)
+    full = resolve_rates(model, data, q, linear, angular, **kw)
+    if full.status != "speed_limited" or full.scale <= 0.0:
+        return full, full.scale
+    axis = np.asarray(axis, dtype=float)
+    linear = np.asarray(linear, dtype=float)
+    cross = resolve_rates(model, data, q, linear - float(np.dot(linear, axis)) * axis, angular, **kw)
+    if cross.status == "speed_limited":
+        return cross, 0.0
+    if cross.status != "ok":
+        return full, full.scale
+    caps = settings.speed_fraction * np.asarray(speed_limit, dtype=float)
+    advance = full.rates / full.scale - cross.rates
+    share = 1.0
+    for c, d, cap in zip(cross.rates, advance, caps):
+        if d > 1e-12:
+            share = min(share, (cap - c) / d)
+        elif d < -1e-12:
+            share = min(share, (-cap - c) / d)
+    share = float(np.clip(share, 0.0, 1.0))
+
+    def mix(a, b):
+        return a + share * (b / full.scale - a)
+    return RmrcResult(rates=mix(cross.rates, full.rates), tcp_twist=mix(cross.tcp_twist, full.tcp_twist),
+                      base_angular_velocity=mix(cross.base_angular_velocity, full.base_angular_velocity),
+                      condition=full.condition, damping=full.damping, scale=share, frozen=(),
+                      status=full.status, flags=full.flags), share
 
 
 def joint_space_rates(current, goal, speed_limit, speed_fraction: float, gain: float,

@@ -443,6 +443,19 @@ def test_servo_feeds_the_depth_ramp_forward():
     assert lag < 0.015 < 0.03 < lag_pid, (lag, lag_pid)
 
 
+def test_the_depth_ramp_waits_for_a_speed_limited_arm():
+    """An arm that cannot follow the ramp (the RMRC's rates scaled down to 0.2 ω): the depth
+    reference advances at the last cycle's rate scale (servo.advance_min_scale at least), so the
+    TCP stays within a few mm of it; at the full ramp speed (advance_min_scale 1) the reference
+    runs 1.7 cm ahead, and that lead takes the rate budget from the lateral correction (exp1
+    world seed 1: 2.5 cm ahead, the cube 8.6 mm off the tool axis, a panel on it)."""
+    slow = replace(CFG, rmrc=replace(CFG.rmrc, speed_fraction=0.2))
+    lag = _ramp_lag(CaptureController(ROBOT, slow, HEAVY, reach=REACH))
+    full = replace(slow, servo=replace(slow.servo, advance_min_scale=1.0))
+    lag_full = _ramp_lag(CaptureController(ROBOT, full, HEAVY, reach=REACH))
+    assert lag < 0.006 < 0.012 < lag_full, (lag, lag_full)
+
+
 class SpikyPlant(KinematicPlant):
     """The measured joint rates spike (j5 +0.3 rad/s, ~5 cm/s at the TCP) one cycle in eight, as
     the world's did at rest."""
@@ -1247,6 +1260,40 @@ def test_failed_re_plans_do_not_hide_how_far_the_target_has_moved(controller, mo
     kept = [r for _, _, r in c.events if "failed: keeping the plan" in r]
     assert len(kept) == 2, c.events
     assert outs[-1].phase == "ABORT" and "after the target moved 9.0 cm" in outs[-1].reason, outs[-1].reason
+
+
+def test_a_small_shift_keeps_the_plan_when_the_new_one_turns_the_base_more(controller, monkeypatch):
+    """A 3 cm shift of the target in APPROACH: a new plan predicted to turn the base more than
+    approach.replan_rotation_margin_rad beyond the plan being followed does not replace it (SERVO
+    corrects the shift, as after a failed re-plan: exp1 seed 1 re-planned 1.204 -> 1.708 rad for
+    2 cm); one within the margin does, and so does the worse one where the rest of the current
+    path would come within approach.clearance_m of the shifted cube (3 cm up the path clears it
+    by 4.4 cm, 3 cm down it would go 1.3 cm into it)."""
+    margin = CFG.approach.replan_rotation_margin_rad
+
+    def shifted_once(new_rotation, shift=(0.0, 0.0, 0.03)):
+        c = fresh(controller)
+        out = c.step(_still_input(0.0, STOWED, TARGET))
+        assert out.phase == "APPROACH", out.reason
+        first = c.plan
+        offer = replace(first, label="the new plan", predicted_rotation=first.predicted_rotation + new_rotation)
+        monkeypatch.setattr(c, "_plan", lambda target, inp: (True, offer))
+        target, t = TARGET + np.asarray(shift), DT
+        for _ in range(int(1.0 / DT)):                # past jump_confirm_s and the fix's filter
+            out = c.step(_still_input(t, STOWED, target))
+            t += DT
+            assert out.phase == "APPROACH", out.reason
+        shifts = [r for _, _, r in c.events if "shift" in r]
+        monkeypatch.undo()
+        return first, c.plan, shifts
+
+    first, plan, shifts = shifted_once(margin + 0.3)
+    assert plan is first and len(shifts) == 1, shifts
+    assert "keeping the plan" in shifts[0] and "would turn the base" in shifts[0], shifts[0]
+    first, plan, shifts = shifted_once(0.5 * margin)
+    assert plan.label == "the new plan" and "re-planned" in shifts[0], shifts
+    first, plan, shifts = shifted_once(margin + 0.3, shift=(0.0, 0.0, -0.03))
+    assert plan.label == "the new plan" and "re-planned" in shifts[0], shifts
 
 
 def test_a_background_plan_asked_before_the_arm_moved_on_is_asked_again():

@@ -86,6 +86,41 @@ def test_uniform_scaling_respects_omega_and_keeps_the_direction(payload):
     np.testing.assert_allclose(direction, v / np.linalg.norm(v), atol=1e-3)
 
 
+def test_the_advance_gives_way_first_when_the_speed_caps_bind():
+    """resolve_rates_advance_last: a command too fast for the servos, mostly along the tool's
+    advance axis. The part across the axis (and the rotation) is realised in full, the advance
+    with the share s that the caps leave (a joint at its cap), where the uniform scaling cuts
+    the alignment by the same factor as the advance. A command within the caps is resolve_rates'
+    own (s = 1)."""
+    axis = np.array([0.0, 0.6, 0.8])
+    across = np.array([0.012, 0.0, 0.0])            # 1.2 cm/s of alignment, ⊥ axis
+    v = across + 0.3 * axis                          # 30 cm/s of advance: far above ω
+    w = np.array([0.0, 0.05, 0.0])
+    uniform = _resolve(linear=v, angular=w)
+    assert uniform.status == "speed_limited" and uniform.scale < 0.5
+    res, share = rmrc.resolve_rates_advance_last(MODEL, DATA, Q, v, w, axis, settings=CFG.rmrc,
+                                                 speed_limit=ROBOT.velocity_limit,
+                                                 joint_limit=ROBOT.joint_limit)
+    caps = CFG.rmrc.speed_fraction * ROBOT.velocity_limit
+    assert np.all(np.abs(res.rates) <= caps + 1e-9)
+    assert np.max(np.abs(res.rates) / caps) == pytest.approx(1.0)          # the share the caps leave
+    assert 0.0 < share < 1.0
+    measured = _free_floating_tcp_twist(Q, res.rates)
+    lin = measured[:3]
+    np.testing.assert_allclose(lin - np.dot(lin, axis) * axis, across, atol=5e-4)   # alignment in full
+    assert np.dot(lin, axis) == pytest.approx(share * 0.3, rel=0.02)
+    np.testing.assert_allclose(measured[3:], w, atol=3e-3)
+    uniform_lin = uniform.tcp_twist[:3]
+    assert np.linalg.norm(uniform_lin - np.dot(uniform_lin, axis) * axis) < 0.5 * 0.012
+    slow = 0.01 * axis + across
+    plain = _resolve(linear=slow, angular=w)
+    res, share = rmrc.resolve_rates_advance_last(MODEL, DATA, Q, slow, w, axis, settings=CFG.rmrc,
+                                                 speed_limit=ROBOT.velocity_limit,
+                                                 joint_limit=ROBOT.joint_limit)
+    assert plain.status == "ok" and share == 1.0
+    np.testing.assert_array_equal(res.rates, plain.rates)
+
+
 def test_dls_stays_bounded_at_a_singularity():
     """Stretched arm, wrist aligned (j5 = 0): the plain inverse blows up, DLS does not."""
     q = dyn.configuration(joints=[0.0, 0.5, 0.0, 0.0, 0.0, 0.0])
@@ -96,7 +131,10 @@ def test_dls_stays_bounded_at_a_singularity():
     rates, _, lam = rmrc.weighted_dls(gjm, np.array([0.05, 0, 0, 0, 0, 0.1]), np.eye(6),
                                       CFG.rmrc.damping_max, CFG.rmrc.sigma_threshold)
     assert lam == pytest.approx(CFG.rmrc.damping_max, rel=0.05)
-    assert np.all(np.isfinite(rates)) and np.linalg.norm(rates) < 0.2 * np.linalg.norm(plain)
+    # each singular direction's gain σ/(σ² + λ²) is at most 1/(2λ)
+    v = np.array([0.05, 0, 0, 0, 0, 0.1])
+    assert np.all(np.isfinite(rates)) and np.linalg.norm(rates) <= np.linalg.norm(v) / (2 * lam) + 1e-9
+    assert np.linalg.norm(rates) < 0.5 * np.linalg.norm(plain)
     res = _resolve(q=q, linear=(0.05, 0.0, 0.0), angular=(0.0, 0.0, 0.1), mode="full")
     assert np.all(np.isfinite(res.rates)) and np.all(np.abs(res.rates) <= ROBOT.velocity_limit + 1e-12)
     assert res.condition > CFG.rmrc.condition_stop
@@ -112,8 +150,9 @@ def test_singularity_thresholds_slow_then_stop():
     tcp, _ = rmrc.tcp_pose(MODEL, DATA, q)
     shoulder = dyn.frame_pose(MODEL, DATA, q, "link2").translation
     out = (tcp - shoulder) / np.linalg.norm(tcp - shoulder)
-    towards = _resolve(q=q, linear=0.05 * out, mode="position_axis")
-    away = _resolve(q=q, linear=-0.05 * out, mode="position_axis")
+    # 1 cm/s: slow enough that the speed caps do not bind (they would scale both alike)
+    towards = _resolve(q=q, linear=0.01 * out, mode="position_axis")
+    away = _resolve(q=q, linear=-0.01 * out, mode="position_axis")
     assert towards.condition > CFG.rmrc.condition_slowdown
     assert "slowdown" in towards.flags or "singular" in towards.flags
     assert towards.scale < 1.0
