@@ -904,8 +904,8 @@ class CaptureController:
         clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
         advance_speed = sv.advance_speed_m_s if self.plan.advance_speed is None else self.plan.advance_speed
-        # no faster than the arm advanced in the last cycle where its speed caps bound it (the
-        # share of the advance the RMRC realised): a ramp that runs ahead of a speed-limited arm
+        # where the speed caps bound the last cycle, the nominal ramp speed times the share of
+        # the commanded advance the RMRC realised: a ramp that runs ahead of a speed-limited arm
         # adds its lead to the depth command (exp1 world seed 1 at 6 cm/s: the arm at 4.5 cm/s,
         # the reference 2.5 cm ahead); at least servo.advance_min_scale of it, so that the ramp
         # still ends where the alignment alone takes every cap

@@ -55,7 +55,8 @@ class RmrcResult:
     ``rates`` rad/s (j1..j6); ``tcp_twist`` the TCP twist J* θ̇ it produces (world axes, m/s and
     rad/s); ``base_angular_velocity`` B θ̇ (rad/s, base_link axes); ``condition`` κ of the task
     Jacobian; ``damping`` λ; ``scale`` the total factor applied to the unconstrained solution
-    (singularity × limits × speed); ``frozen`` joints stopped at a limit margin; ``status`` one
+    (singularity × limits × speed; :func:`resolve_rates_advance_last`: the share of the advance
+    realised); ``frozen`` joints stopped at a limit margin; ``status`` one
     of ``ok``, ``slowdown`` (κ between thresholds), ``singular`` (κ beyond the stop threshold),
     ``joint_limit`` (a joint frozen or capped), ``speed_limited`` (ω scaling active).
     """
@@ -291,6 +292,20 @@ def weighted_dls(jac: np.ndarray, v: np.ndarray, weight: np.ndarray, damping_max
 
 
 # ----------------------------------------------------------------- the law
+def joint_rate_caps(joints, speed_limit, settings: RmrcSettings, joint_limit: float,
+                    speed_fraction: float) -> Tuple[np.ndarray, np.ndarray]:
+    """(upper, lower) caps (rad/s, ≥ 0) of each joint's rate in the positive and the negative
+    direction: ``speed_fraction`` · ``speed_limit``, capped in proportion to the room left
+    within ``limit_slow_zone_rad`` of the stop margin (``joint_limit`` − ``limit_stop_margin_rad``)
+    in the direction towards that limit."""
+    joints = np.asarray(joints, dtype=float)
+    caps = speed_fraction * np.asarray(speed_limit, dtype=float)
+    room = joint_limit - settings.limit_stop_margin_rad - np.abs(joints)
+    slow = room < settings.limit_slow_zone_rad
+    zone = caps * np.clip(room / settings.limit_slow_zone_rad, 0.0, 1.0)
+    return np.where(slow & (joints > 0), zone, caps), np.where(slow & (joints < 0), zone, caps)
+
+
 def resolve_rates(model: pin.Model, data: pin.Data, q, linear, angular=None, *,
                   settings: RmrcSettings, speed_limit: np.ndarray, joint_limit: float,
                   mode: str = "position_axis", secondary: Optional[np.ndarray] = None,
@@ -359,11 +374,11 @@ def resolve_rates(model: pin.Model, data: pin.Data, q, linear, angular=None, *,
     rates = rates * sing
 
     # joint-limit slow zone and the uniform speed scaling (ω or ω40)
-    caps = frac * np.asarray(speed_limit, dtype=float)
+    upper, lower = joint_rate_caps(joints, speed_limit, settings, joint_limit, frac)
     room = lim_stop - np.abs(joints)
     toward = np.sign(rates) == np.sign(joints)
     in_zone = toward & (room < settings.limit_slow_zone_rad) & active
-    caps = np.where(in_zone, caps * np.clip(room / settings.limit_slow_zone_rad, 0.0, 1.0), caps)
+    caps = np.where(rates > 0, upper, np.where(rates < 0, lower, frac * np.asarray(speed_limit, dtype=float)))
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = np.where(np.abs(rates) > 1e-12, np.abs(rates) / np.maximum(caps, 1e-12), 0.0)
     worst = float(ratios.max()) if ratios.size else 0.0
@@ -408,14 +423,17 @@ def resolve_rates_advance_last(model: pin.Model, data: pin.Data, q, linear, angu
         return cross, 0.0
     if cross.status != "ok":
         return full, full.scale
-    caps = settings.speed_fraction * np.asarray(speed_limit, dtype=float)
+    # each joint's caps as resolve_rates holds them, in both directions: a joint heading into its
+    # slow zone has a lower one (whichever joint binds the full command)
+    upper, lower = joint_rate_caps(dyn.check_q(model, q)[7:], speed_limit, settings, joint_limit,
+                                   settings.speed_fraction)
     advance = full.rates / full.scale - cross.rates
     share = 1.0
-    for c, d, cap in zip(cross.rates, advance, caps):
+    for c, d, up, low in zip(cross.rates, advance, upper, lower):
         if d > 1e-12:
-            share = min(share, (cap - c) / d)
+            share = min(share, (up - c) / d)
         elif d < -1e-12:
-            share = min(share, (-cap - c) / d)
+            share = min(share, (-low - c) / d)
     share = float(np.clip(share, 0.0, 1.0))
 
     def mix(a, b):

@@ -121,6 +121,27 @@ def test_the_advance_gives_way_first_when_the_speed_caps_bind():
     np.testing.assert_array_equal(res.rates, plain.rates)
 
 
+def test_the_advance_gives_way_within_a_joints_slow_zone_cap():
+    """A joint inside its slow zone (j1 0.146 rad from its stop margin, heading towards it) has a
+    lower cap than speed_fraction · ω while another joint binds the command (status
+    speed_limited): the mixed rates keep it (uniform caps let j1 reach 0.277 rad/s, its cap
+    0.249)."""
+    joints = JOINTS.copy()
+    joints[0] = 2.936
+    q = dyn.configuration(joints=joints)
+    axis = np.array([-0.9774, -0.0804, 0.1955])
+    axis /= np.linalg.norm(axis)
+    v = np.array([-0.00032, -0.01044, -0.00591]) + 0.3 * axis
+    kw = dict(settings=CFG.rmrc, speed_limit=ROBOT.velocity_limit, joint_limit=ROBOT.joint_limit)
+    res, share = rmrc.resolve_rates_advance_last(MODEL, DATA, q, v, np.zeros(3), axis, **kw)
+    assert res.status == "speed_limited" and 0.0 < share < 1.0
+    upper, lower = rmrc.joint_rate_caps(joints, ROBOT.velocity_limit, CFG.rmrc, ROBOT.joint_limit,
+                                        CFG.rmrc.speed_fraction)
+    assert upper[0] < CFG.rmrc.speed_fraction * ROBOT.velocity_limit[0]     # j1 in its slow zone
+    assert np.all(res.rates <= upper + 1e-9) and np.all(-res.rates <= lower + 1e-9)
+    assert res.rates[0] > 0.9 * upper[0]                                    # ... and at that cap
+
+
 def test_dls_stays_bounded_at_a_singularity():
     """Stretched arm, wrist aligned (j5 = 0): the plain inverse blows up, DLS does not."""
     q = dyn.configuration(joints=[0.0, 0.5, 0.0, 0.0, 0.0, 0.0])
