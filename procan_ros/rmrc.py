@@ -375,10 +375,8 @@ def resolve_rates(model: pin.Model, data: pin.Data, q, linear, angular=None, *,
 
     # joint-limit slow zone and the uniform speed scaling (ω or ω40)
     upper, lower = joint_rate_caps(joints, speed_limit, settings, joint_limit, frac)
-    room = lim_stop - np.abs(joints)
-    toward = np.sign(rates) == np.sign(joints)
-    in_zone = toward & (room < settings.limit_slow_zone_rad) & active
-    caps = np.where(rates > 0, upper, np.where(rates < 0, lower, frac * np.asarray(speed_limit, dtype=float)))
+    caps = np.where(rates >= 0, upper, lower)
+    in_zone = caps < frac * np.asarray(speed_limit, dtype=float)    # heading into its slow zone
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = np.where(np.abs(rates) > 1e-12, np.abs(rates) / np.maximum(caps, 1e-12), 0.0)
     worst = float(ratios.max()) if ratios.size else 0.0
@@ -425,7 +423,7 @@ def resolve_rates_advance_last(model: pin.Model, data: pin.Data, q, linear, angu
         return full, full.scale
     # each joint's caps as resolve_rates holds them, in both directions: a joint heading into its
     # slow zone has a lower one (whichever joint binds the full command)
-    upper, lower = joint_rate_caps(dyn.check_q(model, q)[7:], speed_limit, settings, joint_limit,
+    upper, lower = joint_rate_caps(np.asarray(q, dtype=float)[7:], speed_limit, settings, joint_limit,
                                    settings.speed_fraction)
     advance = full.rates / full.scale - cross.rates
     share = 1.0
