@@ -198,7 +198,8 @@ common:
     # 0.316 = the scale 0.3 at the former 0.95 ω cap (the same legs where the speed binds).
     min_leg_speed_scale: 0.316
     # ... unless the same leg keeps within that at one of these fractions of the servo's advance
-    # speed (servo.advance_speed_m_s), tried in order; the plan's SERVO then advances at it. The
+    # speed (servo.advance_speed_m_s), tried in order (the plan records it; SERVO ramps at it only
+    # with servo.follow_plan_leg_speed, else from the nominal speed, governed by the joints). The
     # leg's time is not in the plan score (it never was). exp5_1's 32°-aside leg (J1 turns 1.4 rad
     # in 14 cm) needs ~6 ω at 0.06 m/s; at 0.03 m/s the whole graph captured with it at 17.0 s,
     # 0.263 rad until the capture (the scan's rise), against 13.1 s / 0.382 with "tilted 16°".
@@ -293,12 +294,18 @@ common:
     retreat_clearance_m: 0.001
     clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
     advance_speed_m_s: 0.06         # depth reference ramp
-    # ... where the joints' speed caps bind, times the share of the last cycle's advance the RMRC
-    # realised (the alignment across the axis goes first: rmrc.resolve_rates_advance_last), at
-    # least this: a ramp that runs ahead of a speed-limited arm adds its lead to the command
+    # ... where the joints' speed caps bound the last cycle, the advance the RMRC realised then
+    # (m/s along the axis; the alignment across it goes first: rmrc.resolve_rates_advance_last),
+    # at least this share of it: a ramp that runs ahead of a speed-limited arm adds its lead to the command
     # (exp1 world seed 1 at 6 cm/s and λ 0.03: the reference 2.5 cm ahead of the arm). Not in the
     # GJM's slow-down, where the arm is meant to stop short (exp1: 1.0 s later to the capture).
     advance_min_scale: 0.25
+    # false: every leg's ramp starts from advance_speed_m_s and the governed ramp above slows it
+    # where the joints cannot keep up. true: a plan whose leg was only feasible at a fraction of
+    # that speed (approach.slow_leg_fractions) ramps at that fraction throughout. Whole graph,
+    # world seed 1: exp5_1 14.4 s (15.3 at the plan's 3 cm/s), exp1 19.9 s (21.8), no contact;
+    # seeds 1-3 all seven captured, no contact.
+    follow_plan_leg_speed: false
     retreat_speed_m_s: 0.03
     # The ramp's rate is fed forward (1: all of it): a PID alone trails a ramp by rate / kp (5 cm
     # at kp 1.2), and the last 4-5 cm then close exponentially (exp5_1: 2 s after the ramp ended).

@@ -242,7 +242,7 @@ class CaptureController:
         self.plan_target: Optional[np.ndarray] = None    # the target last planned (or re-planned) for
         self.plan_origin: Optional[np.ndarray] = None    # the target the plan being followed was made for
         self.d_ref = 0.0
-        self.rate_scale = 1.0    # SERVO: the share of the last cycle's advance the RMRC realised (speed-limited)
+        self.advance_realised = None   # SERVO: the last cycle's advance (m/s along the approach axis) where the speed caps bound it
         self.arrived_at: Optional[float] = None      # SERVO: when the approach reached the pre-capture pose (s)
         self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
@@ -826,7 +826,7 @@ class CaptureController:
             self._enter(Phase.SERVO, now, f"at the pre-capture pose ({err * 100:.1f} cm, {ang:.2f} rad off): aligning")
             self.arrived_at = now
             self.d_ref = self.plan.standoff
-            self.rate_scale = 1.0
+            self.advance_realised = None
             self.pid.reset()
             self.rel_velocity = None
             return self._servo(inp, q, qd, rot, problem)
@@ -903,13 +903,20 @@ class CaptureController:
         # which need not be on the cube's axis)
         clear = self.clearance(q, target) if depth < clear_depth and not outside else float("inf")
         d_ref_before = self.d_ref
-        advance_speed = sv.advance_speed_m_s if self.plan.advance_speed is None else self.plan.advance_speed
-        # where the speed caps bound the last cycle, the nominal ramp speed times the share of
-        # the commanded advance the RMRC realised: a ramp that runs ahead of a speed-limited arm
-        # adds its lead to the depth command (exp1 world seed 1 at 6 cm/s: the arm at 4.5 cm/s,
-        # the reference 2.5 cm ahead); at least servo.advance_min_scale of it, so that the ramp
-        # still ends where the alignment alone takes every cap
-        advance_speed *= max(self.rate_scale, sv.advance_min_scale)
+        # the nominal speed, or the plan's slow-leg speed (servo.follow_plan_leg_speed): the
+        # governed ramp below slows a leg whose joints cannot keep up by itself (exp5_1 and exp1,
+        # planned at 3 cm/s: 15.3 and 21.8 s at it, 14.4 and 19.9 s governed from 6 cm/s)
+        advance_speed = self.plan.advance_speed if sv.follow_plan_leg_speed and \
+            self.plan.advance_speed is not None else sv.advance_speed_m_s
+        # where the speed caps bound the last cycle, the advance the RMRC realised then: a ramp
+        # that runs ahead of a speed-limited arm adds its lead to the depth command (exp1 world
+        # seed 1 at 6 cm/s: the arm at 4.5 cm/s, the reference 2.5 cm ahead). (The nominal speed
+        # times the realised share of the commanded advance, which holds the lead's own command,
+        # settled 2 cm ahead in the 0.2 ω test from 6 cm/s.) At least servo.advance_min_scale of
+        # the nominal speed, so that the ramp still ends where the alignment alone takes every cap
+        if self.advance_realised is not None:
+            advance_speed = float(np.clip(self.advance_realised, sv.advance_min_scale * advance_speed,
+                                          advance_speed))
         if lateral < sv.lateral_gate_m and ang < sv.axis_gate_rad and clear >= sv.advance_clearance_m:
             self.d_ref = max(0.0, self.d_ref - advance_speed * dt)
         elif (lateral > sv.retreat_lateral_m or clear < sv.retreat_clearance_m) and depth < clear_depth:
@@ -938,13 +945,13 @@ class CaptureController:
         w = rmrc.rotation_rate(trot, cage_rot, sv.axis_gain, sv.max_axis_rate_rad_s)
         # the advance gives way first where the joints' speed caps bind: the alignment across
         # the approach axis keeps its speed (the uniform scaling starved it: exp1 world seed 1)
-        res, share = rmrc.resolve_rates_advance_last(
+        res, _ = rmrc.resolve_rates_advance_last(
             self.model, self.data, q, v, w, a, settings=self.cfg.rmrc,
             speed_limit=self._speed_limit(inp.captured), joint_limit=self.robot.joint_limit, mode="full")
         # the ramp waits for an arm its speed caps hold back; not in the GJM's slow-down, where
         # the arm is meant to stop short and the ramp at the cube lets the stationary test close
         # (exp1 at λ 0.01: 1.0 s later to the capture with the ramp slowed there too)
-        self.rate_scale = share if res.status == "speed_limited" else 1.0
+        self.advance_realised = float(np.dot(res.tcp_twist[:3], a)) if res.status == "speed_limited" else None
         # the relative velocity low-passed as a vector, then its norm: the servos move the joints
         # in PWM steps, so the measured rates jump between 0 and a few tenths of a rad/s, and
         # joints that step in turn while their TCP motions cancel (J1 against J4 in exp5_1's leg)

@@ -154,7 +154,8 @@ class ServoSettings:
     retreat_clearance_m: float    # ... and backs off below this (inside the clear depth)
     clear_depth_m: float
     advance_speed_m_s: float
-    advance_min_scale: float      # a speed-limited arm's ramp follows its realised share of the advance, down to this
+    advance_min_scale: float      # a speed-limited arm's ramp follows its realised advance, down to this share of the nominal speed
+    follow_plan_leg_speed: bool   # the ramp's nominal speed is the plan's slow-leg speed (else advance_speed_m_s)
     retreat_speed_m_s: float
     depth_feedforward: float      # 0-1: this share of the depth reference's rate is fed forward
     blind_advance_s: float
@@ -275,6 +276,12 @@ def _build(cls, raw: dict, prefix: str, special: Optional[Dict[str, object]] = N
             raise ConfigError(f"missing key {prefix}{name}")
         out[name] = _num(f"{prefix}{name}", raw[name], **checks.get(name, {"positive": True}))
     return cls(**out)
+
+
+def _flag(key: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+    return value
 
 
 def _pid(raw, key: str) -> PidGains:
@@ -403,7 +410,9 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
 
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",
-                   {k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
+                   dict({k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
+                        follow_plan_leg_speed=_flag("servo.follow_plan_leg_speed",
+                                                    v.get("follow_plan_leg_speed"))),
                    blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0},
                    advance_min_scale={"positive": True, "upper": 1.0})
     if servo.retreat_clearance_m > servo.advance_clearance_m:

@@ -112,6 +112,13 @@ def settings_line(settings: Optional[Dict]) -> str:
     return "Runs: " + ", ".join(parts) + "; parameters: " + (", ".join(params) or "defaults") + "\n\n"
 
 
+def _text_attitude(study: Dict) -> str:
+    """The text put after the study's tabled attitude where its text gives a larger excursion on
+    another axis (``attitude_text_rad``, ``attitude_text_axis``): "; text: 0.525 β" ("" if none)."""
+    value = study.get("attitude_text_rad")
+    return "" if value is None else f"; text: {value:.3f} {_axis(study.get('attitude_text_axis'))}".rstrip()
+
+
 def markdown_table(rows: Sequence[Dict]) -> str:
     """Ours beside the study's, one scenario per row pair, after the runs' settings (when the rows
     have the same)."""
@@ -148,7 +155,8 @@ def markdown_table(rows: Sequence[Dict]) -> str:
             f"{_mean(s.get('torque_mean_nm'), s.get('torque_joint'), '.3f')} "
             f"| {_f(s.get('base_displacement_max_m'), '.2f', 100)} {(s.get('base_displacement_axis') or '').upper()}"
             f"{_mean(s.get('base_displacement_mean_m'), (s.get('base_displacement_axis') or '').upper(), '.2f', 100)} "
-            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax}{_mean(s.get('attitude_mean_rad'), sax, '.3f')} "
+            f"| {_f(s.get('attitude_max_rad'), '.3f')} {sax}{_mean(s.get('attitude_mean_rad'), sax, '.3f')}"
+            f"{_text_attitude(s)} "
             f"| (run ends there) "
             f"| {_f(s.get('consumption_mah'), '.0f', suffix=' mAh')} | | | | |")
     return head + "\n".join(lines) + "\n"

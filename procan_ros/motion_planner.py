@@ -428,7 +428,7 @@ class MotionPlanner:
                 if best is None or score < best.score:
                     other = "" if first else f", {standoff * 100:.0f} cm standoff"
                     if leg[1] < self.cfg.servo.advance_speed_m_s:
-                        other += f", servo leg at {leg[1] * 100:.0f} cm/s"
+                        other += f", servo leg feasible at {leg[1] * 100:.0f} cm/s"
                     best = Plan(a_w, r_w, f"{label} ({name}{other})", goal, cap, rot_max, score,
                                 clearance=clear, duration=duration,
                                 via=[np.asarray(w) for w in path[:-1]], standoff=standoff,

@@ -42,7 +42,10 @@ last one stays within ``confident_std_m``: a still target seen well is kept thro
 transit).
 
 The first detection starts the track with :func:`centre_measurement` (box-centre bearing, range
-from the laser when it hits the box, else from the apparent size).
+from the laser when it hits the box, else from the apparent size; a box the border or the
+robot's image cuts only with the laser: the detection's own reading or, where it has none (the
+``range_fusion`` node feeds the two sensors as separate observations), the newest one at most
+``start_laser_pair_s`` older).
 """
 from __future__ import annotations
 
@@ -141,6 +144,7 @@ class SensorModel:
     pixel_std: float = 2.0           # box-edge noise (px), each edge independent
     laser_std: float = 0.002         # laser range noise (m)
     box_centre_std: float = 0.005    # track start: the cube centre across the box centre's ray (m, at the target)
+    cut_box_centre_std: float = 0.02  # ... the same for a box cut by the border or the robot's image (m; with the laser only)
     size_gate_sigma: float = 3.0     # track start: laser used when within this many σ of the size estimate
     laser_clutter_prob: float = 0.05  # a finite reading that did not come from the cube
     laser_max_range: float = 2.0     # clutter readings uniform over [0, this] (m)
@@ -190,6 +194,9 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
     # latter, a track started at 0.23 m (exp1's first view) held its centre 12-17 mm off at
     # σ 4-5 mm: the hypotheses whose attitude fits the box from that too-certain start won.
     lateral = math.hypot(r_centre * model.pixel_std / (0.5 * (k.fx + k.fy)), model.box_centre_std)
+    if det.touches_border(k) if cut is None else cut:
+        # a cut box's centre is off the cube's by what the cut hides (a laser-confirmed start)
+        lateral = math.hypot(lateral, model.cut_box_centre_std)
     axis = ray_cam
     helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(axis, helper)
@@ -390,6 +397,12 @@ class TargetTracker:
     confident_lost_timeout: float = 8.0
     confident_std_m: float = 0.004
     laser_keeps_track: bool = True   # a laser reading explained by the cube (P > 0.9) keeps the track alive
+    # A cut box (the border or the robot's image) without a laser reading of its own starts a track
+    # with the newest laser reading at most this much older (s; 0: never): at 25 Hz one comes every
+    # 40 ms. Without it such a box could never start one (exp1, world seed 2: the pre-capture
+    # pose reached blind, its box next to the upper arm's image and the laser on the cube 0.24 m
+    # away for 2.4 s, no track until the rescan moved the arm).
+    start_laser_pair_s: float = 0.0
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
     hypotheses: int = 1024           # orientation hypotheses kept while tracking (per cloud)
@@ -603,8 +616,13 @@ class TargetTracker:
         if obs.detection is None:
             return None
         cut = obs.detection.touches_border(obs.intrinsics) or bool(obs.occluded is not None and np.any(obs.occluded))
-        m = centre_measurement(obs.detection, obs.intrinsics, obs.camera, obs.laser,
-                               obs.laser_range if self.model.use_laser else None, self.model, cut=cut)
+        laser, laser_range = obs.laser, obs.laser_range
+        if laser_range is None and cut:
+            # (a whole box starts from its size as before: paired with the laser too, exp1's
+            # track converged sooner and the plan made 1.3 s earlier arrived blind, 3 contacts)
+            laser, laser_range = self._paired_laser(obs.stamp) or (laser, None)
+        m = centre_measurement(obs.detection, obs.intrinsics, obs.camera, laser,
+                               laser_range if self.model.use_laser else None, self.model, cut=cut)
         if m is None:
             return None
         p = np.zeros((STATE, STATE))
@@ -621,6 +639,21 @@ class TargetTracker:
         x = np.concatenate([m.position, np.zeros(6)])  # centre, δθ = 0, velocity 0
         return TrackState(obs.stamp, np.tile(x, (n, 1)), np.tile(p, (n, 1, 1)), rot,
                           np.full(n, -math.log(n)))
+
+    def _paired_laser(self, stamp: float) -> Optional[Tuple[Pose, float]]:
+        """(laser pose, range) of the newest finite laser reading in the history stamped at most
+        ``start_laser_pair_s`` before ``stamp`` (and not after it), or None."""
+        if self.start_laser_pair_s <= 0:
+            return None
+        times = [t for t, _ in self._log]
+        for j in range(bisect.bisect_right(times, stamp) - 1, -1, -1):
+            t, o = self._log[j]
+            if t < stamp - self.start_laser_pair_s:
+                break
+            if o.detection is None and o.laser is not None and o.laser_range is not None \
+                    and math.isfinite(o.laser_range):
+                return o.laser, o.laser_range
+        return None
 
     def _update(self, prior: Optional[TrackState], obs: Observation
                 ) -> Tuple[Optional[TrackState], UpdateInfo]:

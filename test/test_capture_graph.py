@@ -90,7 +90,8 @@ def exp5_1_run(tmp_path_factory):
 def test_exp5_1_is_captured_from_the_look_out(exp5_1_run):
     """exp5_1 (the cube 0.25 m from the stowed camera, the study's 59.0 s capture) with the whole
     graph: found from the scan's look-out, captured without touching the cube in under half the
-    study's time (17.0 s on 2026-12-19: the servo's last leg at half speed; 13.1 s before), the
+    study's time (14.4 s on 2026-12-25, the last leg's ramp governed by the speed caps from 6 cm/s;
+    15.3 s with it at the plan's 3 cm/s; 17.0 s on 2026-12-19; 13.1 s before the slower leg), the
     base turned less than half the study's maximum until then (0.263 rad, the scan's rise, against
     0.551; 0.382 before the slower leg), stowed with it, within the joints' limits."""
     scenario, s = exp5_1_run

@@ -444,16 +444,18 @@ def test_servo_feeds_the_depth_ramp_forward():
 
 
 def test_the_depth_ramp_waits_for_a_speed_limited_arm():
-    """An arm that cannot follow the ramp (the RMRC's rates scaled down to 0.2 ω): the depth
-    reference advances at the last cycle's rate scale (servo.advance_min_scale at least), so the
-    TCP stays within a few mm of it; at the full ramp speed (advance_min_scale 1) the reference
-    runs 1.7 cm ahead, and that lead takes the rate budget from the lateral correction (exp1
-    world seed 1: 2.5 cm ahead, the cube 8.6 mm off the tool axis, a panel on it)."""
+    """An arm that cannot follow the ramp (the RMRC's rates scaled down to 0.2 ω; the plan's leg
+    is feasible at 3 cm/s, the ramp starts from 6): the depth reference advances at the advance
+    the RMRC realised the cycle before (servo.advance_min_scale of the nominal speed at least), so
+    the TCP stays within 7 mm of it; at the full ramp speed (advance_min_scale 1) the reference
+    runs 6.9 cm ahead, and the nominal speed times the realised share of the commanded advance
+    settles 2.2 cm ahead (exp1 world seed 1: 2.5 cm ahead, the cube 8.6 mm off the tool axis, a
+    panel on it)."""
     slow = replace(CFG, rmrc=replace(CFG.rmrc, speed_fraction=0.2))
     lag = _ramp_lag(CaptureController(ROBOT, slow, HEAVY, reach=REACH))
     full = replace(slow, servo=replace(slow.servo, advance_min_scale=1.0))
     lag_full = _ramp_lag(CaptureController(ROBOT, full, HEAVY, reach=REACH))
-    assert lag < 0.006 < 0.012 < lag_full, (lag, lag_full)
+    assert lag < 0.009 < 0.03 < lag_full, (lag, lag_full)
 
 
 class SpikyPlant(KinematicPlant):
@@ -1197,10 +1199,17 @@ def _depth_steps(controller, advance_speed):
     return max(steps)
 
 
-def test_servo_advances_at_the_plans_leg_speed(controller):
+def test_servo_advances_at_the_plans_leg_speed_only_when_told(controller):
+    """By default a slow-leg plan's ramp starts from the nominal speed (the governed ramp slows
+    it where the joints bind); with servo.follow_plan_leg_speed it ramps at the plan's speed."""
     nominal = CFG.servo.advance_speed_m_s
+    assert not CFG.servo.follow_plan_leg_speed
     assert _depth_steps(controller, None) == pytest.approx(nominal * DT)
-    assert _depth_steps(controller, 0.5 * nominal) == pytest.approx(0.5 * nominal * DT)
+    assert _depth_steps(controller, 0.5 * nominal) == pytest.approx(nominal * DT)
+    follow = replace(CFG, servo=replace(CFG.servo, follow_plan_leg_speed=True))
+    told = CaptureController(ROBOT, follow, HEAVY, reach=REACH)
+    assert _depth_steps(told, None) == pytest.approx(nominal * DT)
+    assert _depth_steps(told, 0.5 * nominal) == pytest.approx(0.5 * nominal * DT)
 
 
 def _fixes(c, fixes):

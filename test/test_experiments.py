@@ -79,3 +79,12 @@ def test_a_run_summary_gives_the_means_the_study_gives_beside_its_maxima():
     ours, theirs = markdown_table([row]).strip().splitlines()[2:4]
     assert f"· mean {row['attitude_mean_rad']:.3f} β |" in ours
     assert "0.083 j2 · mean 0.005 j2 |" in theirs and "0.535 β · mean 0.161 β |" in theirs
+
+
+def test_the_study_row_shows_a_larger_attitude_its_text_gives():
+    # exp3: the study's table gives 0.308 rad γ, its text a β variation of 0.525 rad (§5.3)
+    study = load_scenario("exp3").study
+    row = row_from_summary("exp3", {"captured": True, "time_to_capture_s": 9.1, "final_phase": "DONE"}, study)
+    theirs = markdown_table([row]).strip().splitlines()[3]
+    assert "0.308 γ · mean 0.303 γ; text: 0.525 β |" in theirs
+    assert "text:" not in markdown_table([row_from_summary("exp2_1", {}, load_scenario("exp2_1").study)])

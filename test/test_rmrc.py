@@ -325,6 +325,8 @@ def test_presets_load_with_the_study_gains():
     (("common", "scan", "settle_look_after_s"), -0.3, "scan.settle_look_after_s"),
     (("common", "scan", "settle_look_gain"), "fast", "scan.settle_look_gain"),
     (("common", "servo", "retreat_clearance_m"), 0.01, "servo.retreat_clearance_m"),
+    (("common", "servo", "follow_plan_leg_speed"), "yes", "servo.follow_plan_leg_speed"),
+    (("common", "servo", "follow_plan_leg_speed"), 1, "servo.follow_plan_leg_speed"),
     (("common", "approach", "directions"), [[0, 0, 0]], r"approach.directions\[0\]"),
     (("common", "rmrc", "condition_stop"), 10.0, "condition_stop"),
     (("common", "approach", "extra_tilts_rad"), [0.1], "extra_tilts_rad"),

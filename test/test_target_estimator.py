@@ -513,3 +513,43 @@ def test_box_edges_the_robot_occludes_are_not_taken_for_the_silhouette():
     ok, off = late_errors(flagged), late_errors(obs)
     assert len(ok) > 50 and rms(ok) < 0.005
     assert len(off) < 30 or rms(off) > 0.01
+
+
+def _cut_view(hidden: float = 0.3):
+    """A cube 0.24 m in front of the camera (exp1's pre-capture view, world seed 2), its box's left
+    ``hidden`` share cut off by the robot's own image (the edge marked occluded), and the laser
+    reading of the same view (a noise-free hit on the cube)."""
+    rng = np.random.default_rng(12)
+    centre = np.array([0.3, 0.0, 0.3])
+    det, cam, las, reading = synth(rng, 1.0, centre, SWEEP_CUBE_ROT, centre - np.array([0.29, 0.0, 0.0]),
+                                   pixel_std=0.0, laser_std=0.0)
+    cut = Detection(1.0, det.u_min + hidden * (det.u_max - det.u_min), det.v_min, det.u_max, det.v_max)
+    return centre, cut, cam, las, reading
+
+
+@pytest.mark.parametrize("hidden", [0.0, 0.3])
+def test_a_cut_box_starts_a_track_with_the_laser_reading_just_before_it(hidden):
+    """The range_fusion node feeds camera boxes and laser readings as separate observations, so a
+    box the border or the robot's image cuts could never start a track (exp1, world seed 2: 2.4 s
+    at the pre-capture pose with the laser on the cube and no track). It starts one with the
+    newest laser reading at most ``start_laser_pair_s`` older, the centre across its ray as
+    uncertain as ``SensorModel.cut_box_centre_std`` (what the cut hides)."""
+    centre, cut, cam, las, reading = _cut_view(hidden)
+    occluded = np.array([True, False, False, False])
+
+    def start(pair_s, laser_stamp=0.98, laser_range=reading):
+        tracker = TargetTracker(start_laser_pair_s=pair_s)
+        tracker.add(Observation(laser_stamp, K, cam, laser=las, laser_range=laser_range))
+        tracker.add(Observation(1.0, K, cam, cut, las, occluded=occluded))
+        return tracker
+
+    tracker = start(0.04)
+    est = tracker.published()
+    assert est is not None, tracker.last_info.reason
+    error = np.linalg.norm(est.position - centre)
+    sigma = math.sqrt(np.trace(est.covariance) / 3)
+    assert error < 3 * sigma and error < 0.02, (error, sigma)
+    assert start(0.0).state is None                                # not paired: no track, as before
+    assert start(0.04, laser_stamp=0.94).state is None             # a reading 60 ms older
+    assert start(0.04, laser_range=float("inf")).state is None     # nothing in range
+    assert start(0.04, laser_range=reading + 0.3).state is None    # a hit far behind the cube's size range

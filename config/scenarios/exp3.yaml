@@ -23,4 +23,11 @@ study:
   attitude_mean_rad: 0.303
   attitude_max_rad: 0.308
   attitude_axis: gamma
+  # the study's text (§5.3, Figure 42): "a variação de β foi de 0.525 rad, inferior à do
+  # experimento 2.1" (0.535). The table's "most varying quantity" is γ (mean 0.303, max
+  # 0.308, nearly constant; likely the turn of J1 to its 3.14 rad start, which alone yaws our
+  # heavy base 0.335 rad γ at the stowed fold); β, the axis the arm's reach pitches, varied
+  # more. Shown beside the tabled figure, not in its place.
+  attitude_text_rad: 0.525
+  attitude_text_axis: beta
   consumption_mah: 291

@@ -89,6 +89,9 @@ class RangeFusionNode(Node):
             box_centre_std=positive("box_centre_std_m", p(
                 "box_centre_std_m", 0.005,
                 "track start: std of the cube centre across the box centre's ray (m; the box is not centred on the centre's projection)"), True),
+            cut_box_centre_std=positive("cut_box_centre_std_m", p(
+                "cut_box_centre_std_m", 0.02,
+                "track start from a box the border or the robot's image cuts (laser-confirmed): the same std added (m)"), True),
             laser_clutter_prob=probability("laser_clutter_prob", p(
                 "laser_clutter_prob", 0.05, "probability that a finite reading did not come from the CubeSat")),
             laser_miss_prob=probability("laser_miss_prob", p(
@@ -110,6 +113,9 @@ class RangeFusionNode(Node):
             confident_std_m=positive("confident_std_m", p(
                 "confident_std_m", 0.004, "predicted centre sigma (largest axis) up to which a track is kept confident_lost_timeout_s (m)"), True),
             laser_keeps_track=bool(p("laser_keeps_track", True, "a laser reading on the cube also keeps the track alive")),
+            start_laser_pair_s=positive("start_laser_pair_s", p(
+                "start_laser_pair_s", 0.0,
+                "a box cut by the border or the robot's image starts a track with the newest laser reading at most this much older (s; 0: never)"), True),
             history=positive("history_s", p("history_s", 2.0, "measurements kept for late arrivals (s)")),
             accel_std=positive("accel_std_m_s2", p("accel_std_m_s2", 0.0002, "target process noise: white acceleration (m/s²)"), True),
             initial_velocity_std=positive("initial_velocity_std_m_s", p(
