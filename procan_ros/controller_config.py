@@ -278,7 +278,11 @@ def _build(cls, raw: dict, prefix: str, special: Optional[Dict[str, object]] = N
     return cls(**out)
 
 
-def _flag(key: str, value) -> bool:
+def _flag(raw: dict, key: str, prefix: str) -> bool:
+    if key not in raw:
+        raise ConfigError(f"missing key {prefix}{key}")
+    value = raw[key]
+    key = prefix + key
     if not isinstance(value, bool):
         raise ConfigError(f"{key} must be true or false, got {value!r}")
     return value
@@ -411,8 +415,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
     v = _section(merged, "servo")
     servo = _build(ServoSettings, v, "servo.",
                    dict({k: _pid(v.get(k), f"servo.{k}") for k in ("lateral", "vertical", "depth")},
-                        follow_plan_leg_speed=_flag("servo.follow_plan_leg_speed",
-                                                    v.get("follow_plan_leg_speed"))),
+                        follow_plan_leg_speed=_flag(v, "follow_plan_leg_speed", "servo.")),
                    blind_advance_s={"nonneg": True}, depth_feedforward={"nonneg": True, "upper": 1.0},
                    advance_min_scale={"positive": True, "upper": 1.0})
     if servo.retreat_clearance_m > servo.advance_clearance_m:

@@ -401,7 +401,9 @@ class TargetTracker:
     # with the newest laser reading at most this much older (s; 0: never): at 25 Hz one comes every
     # 40 ms. Without it such a box could never start one (exp1, world seed 2: the pre-capture
     # pose reached blind, its box next to the upper arm's image and the laser on the cube 0.24 m
-    # away for 2.4 s, no track until the rescan moved the arm).
+    # away for 2.4 s, no track until the rescan moved the arm). Off by default: in the whole graph
+    # exp1's (world seed 1) track then started on the rise from cut boxes, 2 mm off where it was
+    # 8 mm, its plan came 1.3 s sooner, arrived blind and the cage touched the cube 3 times.
     start_laser_pair_s: float = 0.0
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly
@@ -618,8 +620,7 @@ class TargetTracker:
         cut = obs.detection.touches_border(obs.intrinsics) or bool(obs.occluded is not None and np.any(obs.occluded))
         laser, laser_range = obs.laser, obs.laser_range
         if laser_range is None and cut:
-            # (a whole box starts from its size as before: paired with the laser too, exp1's
-            # track converged sooner and the plan made 1.3 s earlier arrived blind, 3 contacts)
+            # (a whole box starts from its size, as before: it needs no laser reading)
             laser, laser_range = self._paired_laser(obs.stamp) or (laser, None)
         m = centre_measurement(obs.detection, obs.intrinsics, obs.camera, laser,
                                laser_range if self.model.use_laser else None, self.model, cut=cut)
