@@ -295,8 +295,9 @@ common:
     clear_depth_m: 0.14             # the mouth clears the cube while the depth to go is above this
     advance_speed_m_s: 0.06         # depth reference ramp
     # ... where the joints' speed caps bound the last cycle, the advance the RMRC realised then
-    # (m/s along the axis; the alignment across it goes first: rmrc.resolve_rates_advance_last),
-    # at least this share of it: a ramp that runs ahead of a speed-limited arm adds its lead to the command
+    # (m/s along the axis, relative to the target; the alignment across it goes first:
+    # rmrc.resolve_rates_advance_last), at least this share of the nominal speed: a ramp that runs
+    # ahead of a speed-limited arm adds its lead to the command
     # (exp1 world seed 1 at 6 cm/s and λ 0.03: the reference 2.5 cm ahead of the arm). Not in the
     # GJM's slow-down, where the arm is meant to stop short (exp1: 1.0 s later to the capture).
     advance_min_scale: 0.25

@@ -242,7 +242,7 @@ class CaptureController:
         self.plan_target: Optional[np.ndarray] = None    # the target last planned (or re-planned) for
         self.plan_origin: Optional[np.ndarray] = None    # the target the plan being followed was made for
         self.d_ref = 0.0
-        self.advance_realised = None   # SERVO: the last cycle's advance (m/s along the approach axis) where the speed caps bound it
+        self.advance_realised = None   # SERVO: the last cycle's advance towards the target (m/s along the approach axis) where the speed caps bound it
         self.arrived_at: Optional[float] = None      # SERVO: when the approach reached the pre-capture pose (s)
         self.rel_velocity: Optional[np.ndarray] = None   # SERVO: low-passed TCP-target velocity (m/s, world)
         self.pid = _Pid()
@@ -951,7 +951,9 @@ class CaptureController:
         # the ramp waits for an arm its speed caps hold back; not in the GJM's slow-down, where
         # the arm is meant to stop short and the ramp at the cube lets the stationary test close
         # (exp1 at λ 0.01: 1.0 s later to the capture with the ramp slowed there too)
-        self.advance_realised = float(np.dot(res.tcp_twist[:3], a)) if res.status == "speed_limited" else None
+        # relative to the target, as the depth reference is (a drifting target's velocity is in v)
+        self.advance_realised = float(np.dot(res.tcp_twist[:3] - self.target_velocity, a)) \
+            if res.status == "speed_limited" else None
         # the relative velocity low-passed as a vector, then its norm: the servos move the joints
         # in PWM steps, so the measured rates jump between 0 and a few tenths of a rad/s, and
         # joints that step in turn while their TCP motions cancel (J1 against J4 in exp5_1's leg)

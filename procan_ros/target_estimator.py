@@ -144,7 +144,7 @@ class SensorModel:
     pixel_std: float = 2.0           # box-edge noise (px), each edge independent
     laser_std: float = 0.002         # laser range noise (m)
     box_centre_std: float = 0.005    # track start: the cube centre across the box centre's ray (m, at the target)
-    cut_box_centre_std: float = 0.02  # ... the same for a box cut by the border or the robot's image (m; with the laser only)
+    cut_box_centre_std: float = 0.02  # ... added for a box cut by the border or the robot's image (m; such a box starts only with the laser: its own reading, which the node's never carry, or a paired one)
     size_gate_sigma: float = 3.0     # track start: laser used when within this many σ of the size estimate
     laser_clutter_prob: float = 0.05  # a finite reading that did not come from the cube
     laser_max_range: float = 2.0     # clutter readings uniform over [0, this] (m)
@@ -404,6 +404,8 @@ class TargetTracker:
     # away for 2.4 s, no track until the rescan moved the arm). Off by default: in the whole graph
     # exp1's (world seed 1) track then started on the rise from cut boxes, 2 mm off where it was
     # 8 mm, its plan came 1.3 s sooner, arrived blind and the cage touched the cube 3 times.
+    # A reset (track lost, or restarted) clears the history, so the first cut box after one
+    # pairs only with a reading that comes after the reset; keep this well below ``history``.
     start_laser_pair_s: float = 0.0
     history: float = 2.0             # s of observations kept for re-filtering
     initial_velocity_std: float = 0.002  # m/s: the target is expected at rest or drifting slowly

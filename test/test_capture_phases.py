@@ -297,19 +297,26 @@ def _into_servo(controller):
     raise AssertionError(f"never reached SERVO: {out.phase} {out.reason}")
 
 
-def _ramp_lag(controller):
-    """Largest depth lag (m) of the TCP behind the servo's depth reference while it ramps."""
+def _ramp_profile(controller):
+    """(largest depth lag (m) of the TCP behind the servo's depth reference, the reference's mean
+    rate (m/s)) while it ramps from 3 cm below the standoff to 3 cm."""
     plant, out = _into_servo(controller)
-    lags = []
-    for _ in range(int(4.0 / DT)):
+    points = []
+    for _ in range(int(8.0 / DT)):
         out = plant.step()
         if out.phase != "SERVO":
             break
         d_ref = out.info.get("d_ref_m")
         if d_ref is not None and 0.03 < d_ref < CFG.approach.standoff_m - 0.03:
-            lags.append(out.info["depth_m"] - d_ref)
-    assert lags, out.reason
-    return max(lags)
+            points.append((plant.t, d_ref, out.info["depth_m"] - d_ref))
+    assert len(points) > 1, out.reason
+    (t0, d0, _), (t1, d1, _) = points[0], points[-1]
+    return max(p[2] for p in points), (d0 - d1) / (t1 - t0)
+
+
+def _ramp_lag(controller):
+    """Largest depth lag (m) of the TCP behind the servo's depth reference while it ramps."""
+    return _ramp_profile(controller)[0]
 
 
 def _laser_angle(c, q, target):
@@ -447,15 +454,19 @@ def test_the_depth_ramp_waits_for_a_speed_limited_arm():
     """An arm that cannot follow the ramp (the RMRC's rates scaled down to 0.2 ω; the plan's leg
     is feasible at 3 cm/s, the ramp starts from 6): the depth reference advances at the advance
     the RMRC realised the cycle before (servo.advance_min_scale of the nominal speed at least), so
-    the TCP stays within 7 mm of it; at the full ramp speed (advance_min_scale 1) the reference
-    runs 6.9 cm ahead, and the nominal speed times the realised share of the commanded advance
-    settles 2.2 cm ahead (exp1 world seed 1: 2.5 cm ahead, the cube 8.6 mm off the tool axis, a
-    panel on it)."""
+    the TCP stays within 7 mm of it, the reference at 2.5 cm/s on average; at the full ramp
+    speed (advance_min_scale 1) the reference runs 6.9 cm ahead, and the nominal speed times the
+    realised share of the commanded advance settles 2.2 cm ahead (exp1 world seed 1: 2.5 cm
+    ahead, the cube 8.6 mm off the tool axis, a panel on it)."""
     slow = replace(CFG, rmrc=replace(CFG.rmrc, speed_fraction=0.2))
-    lag = _ramp_lag(CaptureController(ROBOT, slow, HEAVY, reach=REACH))
+    lag, rate = _ramp_profile(CaptureController(ROBOT, slow, HEAVY, reach=REACH))
     full = replace(slow, servo=replace(slow.servo, advance_min_scale=1.0))
     lag_full = _ramp_lag(CaptureController(ROBOT, full, HEAVY, reach=REACH))
     assert lag < 0.009 < 0.03 < lag_full, (lag, lag_full)
+    # ... and it keeps up with the arm, above its floor (advance_min_scale × 6 cm/s = 1.5 cm/s),
+    # where a wrong sign or axis of the realised advance would hold it: 2.5 cm/s
+    floor = CFG.servo.advance_min_scale * CFG.servo.advance_speed_m_s
+    assert rate > 1.3 * floor, (rate, floor)
 
 
 class SpikyPlant(KinematicPlant):

@@ -553,3 +553,30 @@ def test_a_cut_box_starts_a_track_with_the_laser_reading_just_before_it(hidden):
     assert start(0.04, laser_stamp=0.94).state is None             # a reading 60 ms older
     assert start(0.04, laser_range=float("inf")).state is None     # nothing in range
     assert start(0.04, laser_range=reading + 0.3).state is None    # a hit far behind the cube's size range
+
+
+def test_a_cut_box_pairs_only_with_an_earlier_reading_whatever_the_arrival_order():
+    """The pairing looks back from the detection's stamp in the re-filtered history: a reading
+    stamped after the box does not start the track, one stamped before it does even when it
+    arrives after the box (the history is re-filtered from its stamp). The cut box's centre
+    takes cut_box_centre_std across its ray."""
+    centre, cut, cam, las, reading = _cut_view(0.3)
+    occluded = np.array([True, False, False, False])
+    box = Observation(1.0, K, cam, cut, las, occluded=occluded)
+
+    def fed(*observations, **model):
+        tracker = TargetTracker(start_laser_pair_s=0.04, model=SensorModel(**model))
+        for obs in observations:
+            tracker.add(obs)
+        return tracker
+
+    after = fed(box, Observation(1.02, K, cam, laser=las, laser_range=reading))
+    assert after.published() is None
+    late = fed(box, Observation(0.98, K, cam, laser=las, laser_range=reading))
+    assert late.published() is not None
+    assert np.linalg.norm(late.published().position - centre) < 0.02
+
+    def start_std(**model):
+        m = centre_measurement(cut, K, cam, las, reading, SensorModel(**model), cut=True)
+        return math.sqrt(np.trace(m.covariance) / 3)
+    assert start_std() > 2 * start_std(cut_box_centre_std=0.0)
