@@ -948,10 +948,10 @@ class CaptureController:
         res, _ = rmrc.resolve_rates_advance_last(
             self.model, self.data, q, v, w, a, settings=self.cfg.rmrc,
             speed_limit=self._speed_limit(inp.captured), joint_limit=self.robot.joint_limit, mode="full")
-        # the ramp waits for an arm its speed caps hold back; not in the GJM's slow-down, where
-        # the arm is meant to stop short and the ramp at the cube lets the stationary test close
-        # (exp1 at λ 0.01: 1.0 s later to the capture with the ramp slowed there too)
-        # relative to the target, as the depth reference is (a drifting target's velocity is in v)
+        # the ramp waits for an arm its speed caps hold back, by its advance relative to the
+        # target as the depth reference is (a drifting target's velocity is in v); not in the
+        # GJM's slow-down, where the arm is meant to stop short and the ramp at the cube lets the
+        # stationary test close (exp1 at λ 0.01: 1.0 s later to the capture slowed there too)
         self.advance_realised = float(np.dot(res.tcp_twist[:3] - self.target_velocity, a)) \
             if res.status == "speed_limited" else None
         # the relative velocity low-passed as a vector, then its norm: the servos move the joints

@@ -171,6 +171,8 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
     (default: whether it touches the image border; a box the robot's own body cuts is cut too).
     """
     cam_p, cam_r = cam_pose
+    if cut is None:
+        cut = det.touches_border(k)
     ray_cam = k.ray(*det.centre)
     r_size, s_size = size_range(det, k)
     source, r_centre, s_range = "size", r_size, s_size
@@ -185,7 +187,7 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
         if uv is not None and det.contains(uv) and consistent:
             source, r_centre = "laser", candidate
             s_range = math.hypot(model.laser_std, HALF_DEPTH_STD)
-    if source == "size" and (det.touches_border(k) if cut is None else cut):
+    if source == "size" and cut:
         return None
     p_cam = ray_cam * r_centre
     # covariance in a frame with z along the ray: depth from the range; lateral from pixel noise
@@ -194,7 +196,7 @@ def centre_measurement(det: Detection, k: Intrinsics, cam_pose, laser_pose, lase
     # latter, a track started at 0.23 m (exp1's first view) held its centre 12-17 mm off at
     # σ 4-5 mm: the hypotheses whose attitude fits the box from that too-certain start won.
     lateral = math.hypot(r_centre * model.pixel_std / (0.5 * (k.fx + k.fy)), model.box_centre_std)
-    if det.touches_border(k) if cut is None else cut:
+    if cut:
         # a cut box's centre is off the cube's by what the cut hides (a laser-confirmed start)
         lateral = math.hypot(lateral, model.cut_box_centre_std)
     axis = ray_cam
