@@ -263,7 +263,11 @@ common:
     # (predicted 0.341 rad) and was captured in 14.5 s with 0.283 rad γ until the capture, above
     # half the study's 0.551; with 20 the plan from there leans 40° with the wrist first (0.299),
     # 16.4 s / 0.267 β. Every other scenario of the table plans the same with 10 and 20.
-    rotation_cost: 20.0
+    # 30 since 2026-12-25 (fifth session): exp5_1, world seed 4, took a plan leaning 16° on a
+    # line (predicted 0.351 rad) over the one leaning 24° with the wrist first (0.312), 0.8 s
+    # longer, and was captured in 12.5 s with 0.283 rad γ, above half the study's; with 30 it
+    # takes the second, 14.0 s / 0.273 β.
+    rotation_cost: 30.0
     # The plan's approach directions are planned in this many worker processes (procan_ros/
     # plan_pool.py; no more than the machine's cores; 0 or 1: in the planner's own thread). The
     # plan is the same to the bit. 2 on this 2-core machine (benchmarks/plan_benchmark.py, three

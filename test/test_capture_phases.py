@@ -690,6 +690,21 @@ def test_tilt_levels_compared_by_score():
     assert plan_best.predicted_rotation < plan_small.predicted_rotation - 0.15
 
 
+def test_the_plan_score_takes_the_slower_plan_that_turns_the_base_less():
+    """exp5_1, world seed 4 (2026-12-25, fifth session), from the controller's inputs at its plan
+    (7.16 s; the cube's faces taken as the world axes, as its attitude was not yet certain): the
+    plan leaning 16° on a joint line is predicted 0.8 s shorter but turns the base 0.351 rad, the
+    one leaning 24° with the wrist first 0.312 rad. With ``approach.rotation_cost`` 20 the first
+    won, and the base turned 0.283 rad γ until the capture, above half the study's 0.551; with
+    30 (the shipped weight) it is the second, 0.273 rad β in the whole graph."""
+    joints = np.array([0.0, 2.99741, 1.39898, 2.50644, 2.19982, 0.0216])
+    inp = ControlInput(7.16, joints, np.zeros(6), np.array([0.00756, 0.00087, -0.00327]),
+                       np.array([-0.00661, 0.13358, 0.01275, 0.99093]))
+    target = np.array([0.2618, -0.15187, 0.30865])
+    plan = CaptureController(ROBOT, CFG, HEAVY, reach=REACH).make_plan(target, inp)
+    assert plan.predicted_rotation < 0.33, plan.label
+
+
 def test_background_planning_holds_then_takes_the_same_plan():
     """With a worker-thread planner the cycle holds (zero rates) while the plan is made, then
     enters APPROACH with the plan the inline planner makes."""
