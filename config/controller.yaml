@@ -84,6 +84,13 @@ common:
     # With range fusion's two clouds (clouds: 2, not the default) 0.05 was tried again: exp1
     # re-planned for a 2.8 cm shift at 14.4 s and aborted after 2 contacts (docs/experiments-log.md).
     orientation_max_std_rad: 0.03
+    # Where the world axes give no feasible approach and the attitude is not below the gate above,
+    # the plan is tried once more along the estimate's attitude if its σ is below this (the world
+    # axes first: every attitude that passes this gate and not the one above came from a cube
+    # that might still be axis-aligned). exp4 in world seed 5 (cube yawed 45°) aborted at the
+    # stowed fold with σ 0.040-0.047 rad and the attitude 1.6-2.8° off; along it the plan is
+    # "[0, 0, 1] tilted 32° (line)", 0.372 rad predicted.
+    orientation_fallback_std_rad: 0.05
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
   scan:

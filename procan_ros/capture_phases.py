@@ -11,6 +11,10 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   a scan after a lost track sweeps only the wrist (``scan.rescan_*``) from where the arm is.
   A new track whose σ is above ``approach.plan_max_std_m`` is left to settle (the arm holds);
   one still settling after ``scan.settle_look_after_s`` has the wrist turn the laser onto it.
+  The plan takes the cube's faces along its attitude from range fusion when that is certain
+  (σ below ``estimate.orientation_max_std_rad``), along the world axes otherwise; where those
+  give no feasible approach, once more along a less certain attitude (σ below
+  ``estimate.orientation_fallback_std_rad``), taken from then on if it gives one.
   No feasible approach from where the target was found: once a track, the joints' straight
   line back to ``scan.reposition_pose`` (stowed; zero momentum: retracing the scan's rise turns
   the base back; where that line clips the cube, the wrist first, then the arm), the wrist
@@ -107,13 +111,16 @@ class Phase(str, Enum):
 @dataclass
 class TargetEstimate:
     """Fused target estimate (``/target/estimate``): centre in ``base_link`` (m), covariance
-    3×3 (m²), stamp (s, sim time), ``tracking`` false when the tracker has lost it."""
+    3×3 (m²), stamp (s, sim time), ``tracking`` false when the tracker has lost it; the cube's
+    attitude, if estimated, with its σ (rad; the plan takes it as its faces below
+    ``estimate.orientation_max_std_rad``)."""
 
     position: np.ndarray
     covariance: np.ndarray
     stamp: float
     tracking: bool = True
     orientation: Optional[np.ndarray] = None   # quaternion x y z w in base_link, if estimated
+    orientation_std: float = 0.0               # rad, σ of that attitude (0: as given)
 
 
 @dataclass
@@ -258,6 +265,11 @@ class CaptureController:
         self.reposition_since = 0.0                 # ... since when (s; approach.timeout_s bounds the line)
         self.repositioned = False                   # ... once a track (a second plan failing aborts)
         self.orientation_known = False              # the last estimate taken carried the cube's attitude
+        # ... or one less certain (σ below estimate.orientation_fallback_std_rad): its face axes
+        # (columns, world), for one more plan where the world axes give none
+        self.fallback_axes: Optional[np.ndarray] = None
+        self.fallback_std = float("inf")            # rad, that attitude's σ
+        self.planning_fallback: Optional[np.ndarray] = None   # SCAN: the axes of the plan asked along it
         self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -302,12 +314,16 @@ class CaptureController:
         jump = None if inp.captured else self._jump(p_world, var, stamp, inp.time)   # held: it moves with the TCP
         if jump is not None:
             return jump
-        ori = inp.estimate.orientation
-        self.orientation_known = ori is not None
-        if ori is not None:
-            o = np.asarray(ori, dtype=float).reshape(-1)
+        axes, ori_std = None, float(inp.estimate.orientation_std)
+        if inp.estimate.orientation is not None and math.isfinite(ori_std):
+            o = np.asarray(inp.estimate.orientation, dtype=float).reshape(-1)
             if o.shape == (4,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 1e-6:
-                self.target_axes = rot @ pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
+                axes = rot @ pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
+        self.orientation_known = axes is not None and ori_std < est.orientation_max_std_rad
+        if self.orientation_known:
+            self.target_axes = axes
+        fallback = axes is not None and ori_std < est.orientation_fallback_std_rad
+        self.fallback_axes, self.fallback_std = (axes, ori_std) if fallback else (None, float("inf"))
         if self.target_world is not None and self.fix_stamp is not None and stamp > self.fix_stamp:
             dt = stamp - self.fix_stamp
             # as _target_now: extrapolated for at most max_extrapolation_s (after a long gap the
@@ -403,11 +419,14 @@ class CaptureController:
                     f"[{self.reach.r_min:.3f}, {self.reach.r_max:.3f}] m ({-margin:.3f} m outside)"), margin
         return None, margin
 
-    def make_plan(self, target_world: np.ndarray, inp: ControlInput) -> Optional[Plan]:
+    def make_plan(self, target_world: np.ndarray, inp: ControlInput,
+                  axes: Optional[np.ndarray] = None) -> Optional[Plan]:
         """The approach plan for a target at ``target_world`` (m, world) from the measurements
         ``inp`` (:meth:`procan_ros.motion_planner.MotionPlanner.make_plan`, the cube's faces
-        along :attr:`target_axes`); its rejection counts in :attr:`plan_rejections`."""
-        plan = self.motion_planner.make_plan(target_world, self.target_axes, *self._plan_inputs(inp))
+        along ``axes``, default :attr:`target_axes`); its rejection counts in
+        :attr:`plan_rejections`."""
+        axes = self.target_axes if axes is None else axes
+        plan = self.motion_planner.make_plan(target_world, axes, *self._plan_inputs(inp))
         self.plan_rejections = self.motion_planner.plan_rejections
         return plan
 
@@ -415,17 +434,20 @@ class CaptureController:
         """(q0 (13,), joints rad, speed limits rad/s) of a plan from ``inp``."""
         return self._q(inp), np.asarray(inp.joint_position, float), self._speed_limit(inp.captured)
 
-    def _plan(self, target_world: np.ndarray, inp: ControlInput) -> Tuple[bool, Optional[Plan]]:
-        """(ready, plan) for ``target_world``: inline, :meth:`make_plan` now; with a background
-        planner, (False, None) while the worker plans (the caller holds), then its result. A
-        result is for the phase it was asked in: one asked before a phase change is dropped, and
-        one asked from joints further than ``approach.via_tolerance_rad`` from the current ones is
-        asked again. A planner that raises gives no plan, the error as its rejection (the run
-        aborts with it)."""
+    def _plan(self, target_world: np.ndarray, inp: ControlInput,
+              axes: Optional[np.ndarray] = None) -> Tuple[bool, Optional[Plan]]:
+        """(ready, plan) for ``target_world`` (the faces along ``axes``, default
+        :attr:`target_axes`): inline, :meth:`make_plan` now; with a background planner, (False,
+        None) while the worker plans (the caller holds), then its result. A result is for the
+        phase it was asked in, and for the world axes or others: one asked before a phase change
+        is dropped, and one asked from joints further than ``approach.via_tolerance_rad`` from
+        the current ones is asked again. A planner that raises gives no plan, the error as its
+        rejection (the run aborts with it)."""
         try:
             if self.background_planner is None:
-                return True, self.make_plan(target_world, inp)
-            args = ((self.phase, self.phase_since), target_world, self.target_axes) + self._plan_inputs(inp)
+                return True, self.make_plan(target_world, inp, axes)
+            key = (self.phase, self.phase_since, axes is not None)
+            args = (key, target_world, self.target_axes if axes is None else axes) + self._plan_inputs(inp)
             ready, plan = self.background_planner.poll(*args)
             if ready and plan is not None and np.max(np.abs(np.asarray(inp.joint_position, float)
                                                             - self.background_planner.asked_joints)) \
@@ -522,10 +544,23 @@ class CaptureController:
             if reason is not None:
                 self._enter(Phase.ABORT, now, reason)
                 return np.zeros(N_JOINTS), {}
-            ready, plan = self._plan(target, inp)
+            ready, plan = self._plan(target, inp, self.planning_fallback)
+            if ready and plan is None and self.planning_fallback is None and not self.orientation_known \
+                    and self.fallback_axes is not None:
+                # nothing along the world axes, the cube's attitude not yet certain: once more
+                # along it (estimate.orientation_fallback_std_rad)
+                self.planning_fallback = self.fallback_axes.copy()
+                self.events.append((now, self.phase.value, "no feasible approach with the world axes: "
+                                                           "planning along the cube's attitude of σ "
+                                                           f"{math.degrees(self.fallback_std):.1f}°"))
+                ready, plan = self._plan(target, inp, self.planning_fallback)
             if not ready:
                 self.reason = "target found: planning the approach (holding)"
                 return np.zeros(N_JOINTS), {}
+            if self.planning_fallback is not None:
+                if plan is not None:   # the cube is taken along them from now (until a certain attitude)
+                    self.target_axes = self.planning_fallback
+                self.planning_fallback = None
             if plan is None:
                 why = ", ".join(f"{k}: {v}" for k, v in self.plan_rejections.items())
                 self.reposition_goal = self._reposition_goal(q, target, inp.captured)
@@ -543,6 +578,7 @@ class CaptureController:
                                              f"rotation {plan.predicted_rotation:.3f} rad{note}")
             return self._approach(inp, q, qd, rot, None)
         self.settle_since = None
+        self.planning_fallback = None
         if now - self.phase_since > sc.timeout_s:
             self._enter(Phase.ABORT, now, f"scan timeout: no target found in {sc.timeout_s:g} s")
             return np.zeros(N_JOINTS), {}

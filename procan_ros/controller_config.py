@@ -71,6 +71,7 @@ class EstimateSettings:
     jump_growth_m_s: float        # the fix's σ grows at this rate (m/s) between estimates
     max_extrapolation_s: float    # the fix is extrapolated with its velocity for at most this long
     orientation_max_std_rad: float  # the estimate's cube attitude is used (face normals) when its σ is below this
+    orientation_fallback_std_rad: float  # ... or, below this, for one more plan where the world axes give none
 
 
 @dataclass(frozen=True)
@@ -333,6 +334,8 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                  velocity_max_std_m={"positive": True})
     if est.lost_after_s < est.stale_after_s:
         raise ConfigError("estimate.lost_after_s must be >= estimate.stale_after_s")
+    if est.orientation_fallback_std_rad < est.orientation_max_std_rad:
+        raise ConfigError("estimate.orientation_fallback_std_rad must be >= estimate.orientation_max_std_rad")
 
     s = _section(merged, "scan")
     joint_names = [f"j{i + 1}" for i in range(N_JOINTS)]

@@ -64,8 +64,7 @@ class RangeFusionEstimate:
     tracker's model. ``detector``: boxes from the shipped detector on the rendered camera image
     instead (its best box scoring >= 0.25, as range_fusion takes it; ~4× the wall time)."""
 
-    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False,
-                 orientation_max_std_rad: Optional[float] = None):
+    def __init__(self, world: ZeroGWorld, pixel_std: float = 2.0, seed: int = 0, detector: bool = False):
         from world_sweep import _true_box  # test-only detector stand-in
         # the estimate goes through range_fusion's message and the controller node's reading of it
         # (rclpy's message classes only: no graph)
@@ -88,8 +87,6 @@ class RangeFusionEstimate:
         self.pixel_std = pixel_std
         self.rng = np.random.default_rng(seed)
         self.last: Optional[TargetEstimate] = None
-        self.orientation_max_std_rad = load_controller_config().estimate.orientation_max_std_rad \
-            if orientation_max_std_rad is None else orientation_max_std_rad
 
     def __call__(self, world: ZeroGWorld, state, rng, noise_std) -> Optional[TargetEstimate]:
         t = state.time
@@ -113,14 +110,13 @@ class RangeFusionEstimate:
             on_cube = info is not None and info.laser_on_target is not None and info.laser_on_target > 0.9
             publish = publish or (ok and on_cube and self.tracker.tracking(t))
         if publish:  # as range_fusion's _publish_estimate: world → base_link
-            # range_fusion's own message, read by the controller node's own conversion (the
-            # cube's attitude only below orientation_max_std_rad)
+            # range_fusion's own message, read by the controller node's own conversion
             est = self.tracker.published(t)
             b_r = Rotation.from_quat(state.base_quaternion).as_matrix()
             msg = self._pose_msg(self._stamp(t), "base_link", b_r.T @ (est.position - state.base_position),
                                  b_r.T @ est.covariance @ b_r, b_r.T @ est.orientation,
                                  b_r.T @ est.orientation_covariance @ b_r)
-            self.last = self._read(msg, self.orientation_max_std_rad)
+            self.last = self._read(msg)
         return self.last
 
     def _detect(self, world: ZeroGWorld) -> Optional[tuple]:
@@ -209,8 +205,7 @@ def run_scenario(name: str, preset: Optional[str] = None, config: Optional[Contr
     controller = CaptureController(robot, cfg, sc.base_mass, reach=_REACH_CACHE[sc.base_mass])
     world = ZeroGWorld(sc, robot, servo)
     if estimate_fn is None and estimator != "truth":
-        estimate_fn = RangeFusionEstimate(world, seed=seed, detector=estimator == "detector",
-                                          orientation_max_std_rad=cfg.estimate.orientation_max_std_rad)
+        estimate_fn = RangeFusionEstimate(world, seed=seed, detector=estimator == "detector")
     driver = ServoDriverCore(robot, servo, command_period=period, fixed_period=True)
     rng = np.random.default_rng(seed)
     limit = time_limit if time_limit is not None else sc.time_limit

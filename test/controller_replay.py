@@ -75,7 +75,7 @@ def replay_controller(bag_dir, scenario: str, config: Optional[ControllerConfig]
     for m in reader.messages([t for t in TOPICS if t in types]):
         msg = deserialize_message(m.data, types[m.topic])
         if m.topic == "/target/estimate":
-            est = estimate_from_message(msg, cfg.estimate.orientation_max_std_rad)
+            est = estimate_from_message(msg)
             if est is not None:
                 perception.add_estimate(est)
             continue

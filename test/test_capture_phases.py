@@ -802,22 +802,57 @@ EXP4_FOUND = (np.array([0.0, 2.9974, 1.4145, 2.4911, 2.3226, 0.0064]), np.array(
               np.array([-0.0068, 0.1329, 0.0128, 0.991]))
 
 
-class YawedCubePlant(KinematicPlant):
-    """exp4's cube, yawed 45° about z; its attitude goes with the estimate when ``attitude``."""
+# exp4 in world seed 5 (2026-12-25): back at the stowed fold after the look-out's plan failed
+# (13.46 s), and range fusion's fix of the cube there
+EXP4_SEED5_STOWED = (np.array([-0.00001, 2.61097, 2.58318, 0.69339, -1.46622, -0.89868]),
+                     np.array([-0.00064, 0.00064, -0.0006]), np.array([-0.01417, -0.00627, 0.01099, 0.99982]))
+EXP4_SEED5_FIX = np.array([0.36555, -0.24712, 0.42028])
 
-    def __init__(self, controller, attitude=True):
-        joints, base_p, base_q = EXP4_FOUND
-        super().__init__(controller, joints, target=EXP4_TARGET)
+
+class YawedCubePlant(KinematicPlant):
+    """exp4's cube, yawed 45° about z, from ``found`` ((joints, base position, base quaternion),
+    default the look-out); its attitude goes with the estimate when ``attitude``, with the σ
+    ``attitude_std`` (rad)."""
+
+    def __init__(self, controller, attitude=True, found=EXP4_FOUND, target=EXP4_TARGET, attitude_std=0.0):
+        joints, base_p, base_q = found
+        super().__init__(controller, joints, target=target)
         self.q[:3], self.q[3:7] = base_p, base_q / np.linalg.norm(base_q)
         self.attitude = attitude
+        self.attitude_std = attitude_std
 
     def estimate(self, visible=True, stamp=None, position=None):
         est = super().estimate(visible, stamp, position)
         if est is not None and self.attitude:
             rot = pin.Quaternion(self.q[3:7]).toRotationMatrix()
             cube = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
-            est = replace(est, orientation=pin.Quaternion(rot.T @ cube).coeffs())
+            est = replace(est, orientation=pin.Quaternion(rot.T @ cube).coeffs(), orientation_std=self.attitude_std)
         return est
+
+
+def test_where_the_world_axes_give_no_plan_a_less_certain_attitude_is_tried(controller):
+    """exp4, world seed 5 (2026-12-25, sixth session): back at the stowed fold, range fusion's
+    attitude of the 45°-yawed cube came 1.6-2.8° off with σ 0.040-0.047 rad, above
+    estimate.orientation_max_std_rad; the plan took the world axes, found nothing, and the run
+    aborted. Below estimate.orientation_fallback_std_rad the plan is tried once more along that
+    attitude, finds one, and the cube is taken along it from then on; a less certain attitude
+    is not planned on (the second plan failing aborts, as the arm has gone back once)."""
+    est = CFG.estimate
+    for std in (0.044, 0.06):
+        assert est.orientation_max_std_rad < 0.044 < est.orientation_fallback_std_rad < 0.06
+        c = fresh(controller)
+        c.repositioned = True
+        plant = YawedCubePlant(c, found=EXP4_SEED5_STOWED, target=EXP4_SEED5_FIX, attitude_std=std)
+        out = plant.step()
+        tried = [e for e in c.events if "no feasible approach with the world axes" in e[2]]
+        if std < est.orientation_fallback_std_rad:
+            assert out.phase == "APPROACH" and len(tried) == 1, out.reason
+            assert not c.orientation_known
+            np.testing.assert_allclose(c.target_axes, pin.exp3(np.array([0.0, 0.0, np.pi / 4])), atol=1e-9)
+            assert c.plan.clearance >= CFG.approach.clearance_m
+        else:
+            assert out.phase == "ABORT" and "no feasible approach for any direction" in out.reason
+            assert not tried and np.allclose(c.target_axes, np.eye(3))
 
 
 def test_no_approach_from_the_look_out_takes_the_arm_back_and_plans_there(controller):
@@ -845,7 +880,7 @@ def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatc
     without the cube's attitude), then ABORT with the planner's reasons; and none where the line
     back would come within approach.clearance_m of the cube."""
     c = fresh(controller)
-    monkeypatch.setattr(c, "make_plan", lambda target, inp: None)
+    monkeypatch.setattr(c, "make_plan", lambda target, inp, axes=None: None)
     plant = YawedCubePlant(c, attitude=False)
     phases = []
     for _ in range(int(10.0 / DT)):

@@ -261,10 +261,14 @@ def test_a_cube_attitude_as_confident_as_exp1s_wrong_one_is_not_planned_on():
     """The plan takes range fusion's cube attitude only below estimate.orientation_max_std_rad:
     from the light base's rise, exp1's came 29-33° off with σ 0.035-0.038 rad (world seeds 1-3;
     with the 0.05 gate seed 2 found no plan and seed 3 touched the cube 10 times); a converged
-    one (σ 0.022, within 3°) is taken."""
+    one (σ 0.022, within 3°) is taken. The node's reading carries the attitude with its σ; the
+    controller's core decides (the less certain one only for a plan the world axes cannot make,
+    test_capture_phases.py)."""
+    from procan_ros.capture_phases import CaptureController, ControlInput
     from procan_ros.controller_config import load_controller_config
     from procan_ros.nodes.controller import estimate_from_message
-    gate = load_controller_config().estimate.orientation_max_std_rad
+    from procan_ros.reach_bound import ReachBound
+    from procan_ros.robot_config import load_robot_config
 
     def message(rot_std):
         msg = PoseWithCovarianceStamped()
@@ -276,8 +280,22 @@ def test_a_cube_attitude_as_confident_as_exp1s_wrong_one_is_not_planned_on():
         msg.pose.covariance = cov.reshape(-1).tolist()
         return msg
 
-    wrong = estimate_from_message(message(0.036), gate)
-    assert wrong is not None and wrong.orientation is None        # the world axes: the centre only
-    converged = estimate_from_message(message(0.022), gate)
-    assert converged.orientation is not None
-    assert np.allclose(converged.orientation, [0, 0, np.sin(0.25), np.cos(0.25)])
+    robot, cfg = load_robot_config(), load_controller_config()
+    mass = robot.base_mass("light")
+    yawed = np.array([[np.cos(0.5), -np.sin(0.5), 0.0], [np.sin(0.5), np.cos(0.5), 0.0], [0.0, 0.0, 1.0]])
+    for rot_std, taken in ((0.036, False), (0.022, True)):
+        est = estimate_from_message(message(rot_std))
+        assert np.allclose(est.orientation, [0, 0, np.sin(0.25), np.cos(0.25)])
+        assert np.isclose(est.orientation_std, rot_std)
+        core = CaptureController(robot, cfg, mass, reach=ReachBound(0.0, 0.56, np.zeros(6), np.zeros(6), mass))
+        inp = ControlInput(9.5, robot.pose("stowed"), np.zeros(6), np.zeros(3), np.array([0, 0, 0, 1.0]), est)
+        assert core._update_estimate(inp, np.eye(3)) is None
+        assert core.orientation_known == taken
+        np.testing.assert_allclose(core.target_axes, yawed if taken else np.eye(3), atol=1e-9)
+    bad = message(0.022)
+    bad.pose.covariance = [float("nan")] * 36
+    assert estimate_from_message(bad) is None
+    bad = message(0.022)
+    cov = np.diag([1e-5] * 3 + [np.nan] * 3)
+    bad.pose.covariance = cov.reshape(-1).tolist()
+    assert estimate_from_message(bad).orientation is None      # the centre without an attitude

@@ -52,11 +52,12 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def estimate_from_message(msg: PoseWithCovarianceStamped, orientation_max_std_rad: float) -> Optional[TargetEstimate]:
+def estimate_from_message(msg: PoseWithCovarianceStamped) -> Optional[TargetEstimate]:
     """``/target/estimate`` → :class:`TargetEstimate` (centre m and covariance m² in
-    ``base_link``, stamp s); the cube's attitude only when its σ (rad, the largest of the
-    rotation block's diagonal) is below ``orientation_max_std_rad``. None for a message with
-    non-finite values or another frame."""
+    ``base_link``, stamp s, the cube's attitude with its σ: rad, the largest of the rotation
+    block's diagonal; the controller decides what it takes of it,
+    ``estimate.orientation_max_std_rad``). None for a message with non-finite values of the centre
+    or another frame; an attitude with non-finite values or variances is left out."""
     p = msg.pose.pose.position
     o = msg.pose.pose.orientation
     cov = np.array(msg.pose.covariance, dtype=float).reshape(6, 6) if len(msg.pose.covariance) == 36 else None
@@ -66,9 +67,10 @@ def estimate_from_message(msg: PoseWithCovarianceStamped, orientation_max_std_ra
             or not np.all(np.isfinite(cov[:3, :3])) or not math.isfinite(stamp):
         return None
     quat = np.array([o.x, o.y, o.z, o.w])
-    rot_std = np.sqrt(np.max(np.diag(cov[3:, 3:])))
-    orientation = quat if np.all(np.isfinite(quat)) and rot_std < orientation_max_std_rad else None
-    return TargetEstimate(pos, cov[:3, :3], stamp, True, orientation)
+    rot_var = np.diag(cov[3:, 3:])
+    if not (np.all(np.isfinite(quat)) and np.all(np.isfinite(rot_var)) and np.linalg.norm(quat) > 1e-6):
+        return TargetEstimate(pos, cov[:3, :3], stamp, True)
+    return TargetEstimate(pos, cov[:3, :3], stamp, True, quat, float(np.sqrt(max(np.max(rot_var), 0.0))))
 
 
 def control_input(joints: JointState, odom: Odometry, estimate: Optional[TargetEstimate], tracking: bool,
@@ -78,7 +80,7 @@ def control_input(joints: JointState, odom: Odometry, estimate: Optional[TargetE
     b = odom.pose.pose
     if estimate is not None:
         estimate = TargetEstimate(estimate.position, estimate.covariance, estimate.stamp, tracking,
-                                  estimate.orientation)
+                                  estimate.orientation, estimate.orientation_std)
     return ControlInput(
         time=seconds_from_stamp(joints.header.stamp), joint_position=np.array(joints.position),
         joint_velocity=np.array(joints.velocity),
@@ -225,7 +227,7 @@ class ControllerNode(Node):
 
     # --- inputs -------------------------------------------------------------------------------
     def _on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
-        est = estimate_from_message(msg, self.core.cfg.estimate.orientation_max_std_rad)
+        est = estimate_from_message(msg)
         if est is None:
             self.counts["estimates_rejected"] += 1
             self._warn("estimates_rejected", "/target/estimate dropped: needs finite values in base_link")
