@@ -86,11 +86,22 @@ common:
     orientation_max_std_rad: 0.03
     # Where the world axes give no feasible approach and the attitude is not below the gate above,
     # the plan is tried once more along the estimate's attitude if its σ is below this (the world
-    # axes first: every attitude that passes this gate and not the one above came from a cube
-    # that might still be axis-aligned). exp4 in world seed 5 (cube yawed 45°) aborted at the
-    # stowed fold with σ 0.040-0.047 rad and the attitude 1.6-2.8° off; along it the plan is
-    # "[0, 0, 1] tilted 32° (line)", 0.372 rad predicted.
-    orientation_fallback_std_rad: 0.05
+    # axes first: an attitude that passes this gate and not the one above may still be several
+    # degrees off, and the cube axis-aligned). exp4's cube is yawed 45°: back at the stowed fold
+    # range fusion's attitude stayed at σ 0.040-0.047 rad (world seed 5, 1.6-2.8° off) and
+    # 0.055-0.058 (seed 6, 2.4-3.0° off), and with the world axes both aborted. In the table's
+    # runs of world seeds 1-6, every estimate below σ 0.05 was within 5.4° of the truth, below
+    # 0.07 within 10.4° (0.07-0.10: 13.7°).
+    orientation_fallback_std_rad: 0.07
+    # In SERVO and CAPTURE such a less certain attitude (σ below orientation_fallback_std_rad)
+    # also replaces the cube's axes the plan was made with (the world axes, an older attitude)
+    # where it is more than this many σ from them: the cage's roll follows it. exp2_1 with the
+    # cube yawed 30° (not a study scenario) was planned on the world axes (σ 17° then); in SERVO
+    # the attitude came 0.5-0.9° off at σ 2.4-3.1°, never below the gate above, the cage stayed
+    # 30° off the faces, pushed the cube (7 contacts) and aborted; with this, captured in 7.5 s,
+    # no contact. In the table's runs (world seeds 1-7) no SERVO estimate between the two gates
+    # was more than 1.9 σ off the truth.
+    orientation_reject_sigma: 3.0
     max_extrapolation_s: 1.0        # beyond, a fix (of a target seen drifting) is held where it was extrapolated to
 
   scan:

@@ -33,7 +33,11 @@ Cycle (PROCAN.md §5), one :meth:`CaptureController.step` per control period:
   errors are inside their gates and, with the cube inside the clear depth, the robot keeps
   ``servo.advance_clearance_m`` from it; it backs off when the lateral error grows or the
   clearance falls below ``servo.retreat_clearance_m`` with the cube near the cage mouth — align
-  laterally first, then advance along the tool axis with the cage open.
+  laterally first, then advance along the tool axis with the cage open. An attitude estimate
+  less certain than ``estimate.orientation_max_std_rad`` (below
+  ``estimate.orientation_fallback_std_rad``) is taken for the cage where it is more than
+  ``estimate.orientation_reject_sigma`` σ from the axes the plan took; if the cube does not fit
+  the cage along the plan's direction at it, back to SCAN, which plans again.
 * **CAPTURE** — error and relative velocity inside tolerances for ``dwell_s`` → close the tool
   (also where the error has stopped shrinking inside ``capture.stationary_tolerance_m`` for
   ``stationary_s``: the servo held short by the GJM's conditioning, PROCAN.md §5 step 7);
@@ -75,6 +79,7 @@ from procan_ros.controller_config import ControllerConfig
 from procan_ros.motion_planner import BackgroundPlanner, MotionPlanner, Plan
 from procan_ros.reach_bound import ReachBound, reach_bound
 from procan_ros.robot_config import N_JOINTS, RobotConfig
+from procan_ros.target_estimator import attitude_difference
 
 
 def fix_weight(filter_ratio: float, fix_var: float, estimate_var: float) -> float:
@@ -270,6 +275,7 @@ class CaptureController:
         self.fallback_axes: Optional[np.ndarray] = None
         self.fallback_std = float("inf")            # rad, that attitude's σ
         self.planning_fallback: Optional[np.ndarray] = None   # SCAN: the axes of the plan asked along it
+        self.attitude_refit = False   # SERVO: the cube's axes changed (is it still fit for the plan?)
         self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
@@ -320,9 +326,19 @@ class CaptureController:
             if o.shape == (4,) and np.all(np.isfinite(o)) and np.linalg.norm(o) > 1e-6:
                 axes = rot @ pin.Quaternion(o / np.linalg.norm(o)).toRotationMatrix()
         self.orientation_known = axes is not None and ori_std < est.orientation_max_std_rad
+        fallback = axes is not None and ori_std < est.orientation_fallback_std_rad
         if self.orientation_known:
             self.target_axes = axes
-        fallback = axes is not None and ori_std < est.orientation_fallback_std_rad
+        elif fallback and self.phase in (Phase.SERVO, Phase.CAPTURE) and not inp.captured:
+            off = attitude_difference(self.target_axes, axes)
+            if off > est.orientation_reject_sigma * ori_std:
+                # the cube is not where the plan took its faces to be: the cage's roll follows
+                # the attitude seen from close by (its roll, _cage_fit; the clear depth)
+                self.target_axes = axes
+                self.attitude_refit = True
+                self.events.append((inp.time, self.phase.value, f"the cube's attitude {math.degrees(off):.0f}° "
+                                                                f"off its axes (σ {math.degrees(ori_std):.1f}°): "
+                                                                "taken"))
         self.fallback_axes, self.fallback_std = (axes, ori_std) if fallback else (None, float("inf"))
         if self.target_world is not None and self.fix_stamp is not None and stamp > self.fix_stamp:
             dt = stamp - self.fix_stamp
@@ -908,6 +924,20 @@ class CaptureController:
             self._enter(Phase.RETRACT, now, "captured: retracting with the payload (ω40)")
             self.tool_close = True
             return self._retract(inp, q, qd, rot, problem)
+        if self.attitude_refit:
+            self.attitude_refit = False
+            fit_half = self.robot.tool_cage["inner_width_m"] / 2 - self.cfg.approach.fit_margin_m
+            _, half = rmrc.cage_rotation(a, self.plan.rotation[:, 1], self.target_axes, self.robot.cubesat_edge / 2)
+            if half > fit_half:
+                # along the plan's direction the cube at its new attitude does not fit the
+                # cage at any roll: plan again from here (SCAN plans at once on a fresh fix)
+                self.tool_close = False
+                self._enter(Phase.SCAN, now, f"the cube at its attitude does not fit the cage along "
+                                             f"{self.plan.label} ({half * 100:.1f} cm half width across it): "
+                                             "planning again")
+                self.scan_index, self.rescan = 0, True
+                self.backoff_best, self.backoff_blocked = None, False
+                return np.zeros(N_JOINTS), {}
         if age > self.cfg.estimate.stale_after_s and not blind_ok:
             self.tool_close = False
             self.dwell_since = None         # the dwell starts again once the fix is fresh

@@ -72,6 +72,7 @@ class EstimateSettings:
     max_extrapolation_s: float    # the fix is extrapolated with its velocity for at most this long
     orientation_max_std_rad: float  # the estimate's cube attitude is used (face normals) when its σ is below this
     orientation_fallback_std_rad: float  # ... or, below this, for one more plan where the world axes give none
+    orientation_reject_sigma: float  # SERVO: such an attitude this many σ from the cube's axes replaces them
 
 
 @dataclass(frozen=True)

@@ -275,6 +275,13 @@ class Estimate:
 CUBE_SYMMETRIES = Rotation.create_group("O").as_matrix()  # (24, 3, 3): the cube's rotations onto itself
 
 
+def attitude_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle (rad) between two cube attitudes (3×3, cube → one frame) modulo the cube's symmetry:
+    the least rotation taking ``a``'s faces onto ``b``'s."""
+    trace = np.max(CUBE_SYMMETRIES.reshape(-1, 9) @ (np.asarray(a).T @ np.asarray(b)).reshape(9))
+    return float(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def mean_orientation(rotations: np.ndarray, weights: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Weighted mean of cube orientations modulo the cube's symmetry, and the covariance (rad²)
     of the hypotheses about it (rotation vectors of R_k R̄ᵀ, i.e. about the ``world`` axes).

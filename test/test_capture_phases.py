@@ -814,19 +814,20 @@ class YawedCubePlant(KinematicPlant):
     default the look-out); its attitude goes with the estimate when ``attitude``, with the σ
     ``attitude_std`` (rad)."""
 
-    def __init__(self, controller, attitude=True, found=EXP4_FOUND, target=EXP4_TARGET, attitude_std=0.0):
+    def __init__(self, controller, attitude=True, found=EXP4_FOUND, target=EXP4_TARGET, attitude_std=0.0,
+                 yaw=np.pi / 4, cube=None):
         joints, base_p, base_q = found
         super().__init__(controller, joints, target=target)
         self.q[:3], self.q[3:7] = base_p, base_q / np.linalg.norm(base_q)
         self.attitude = attitude
         self.attitude_std = attitude_std
+        self.cube = pin.exp3(np.array([0.0, 0.0, yaw])) if cube is None else cube    # cube → world
 
     def estimate(self, visible=True, stamp=None, position=None):
         est = super().estimate(visible, stamp, position)
         if est is not None and self.attitude:
             rot = pin.Quaternion(self.q[3:7]).toRotationMatrix()
-            cube = pin.exp3(np.array([0.0, 0.0, np.pi / 4]))
-            est = replace(est, orientation=pin.Quaternion(rot.T @ cube).coeffs(), orientation_std=self.attitude_std)
+            est = replace(est, orientation=pin.Quaternion(rot.T @ self.cube).coeffs(), orientation_std=self.attitude_std)
         return est
 
 
@@ -836,10 +837,11 @@ def test_where_the_world_axes_give_no_plan_a_less_certain_attitude_is_tried(cont
     estimate.orientation_max_std_rad; the plan took the world axes, found nothing, and the run
     aborted. Below estimate.orientation_fallback_std_rad the plan is tried once more along that
     attitude, finds one, and the cube is taken along it from then on; a less certain attitude
-    is not planned on (the second plan failing aborts, as the arm has gone back once)."""
+    is not planned on (the second plan failing aborts, as the arm has gone back once). World
+    seed 6's, σ 0.055-0.058 rad, is planned on too."""
     est = CFG.estimate
-    for std in (0.044, 0.06):
-        assert est.orientation_max_std_rad < 0.044 < est.orientation_fallback_std_rad < 0.06
+    for std in (0.044, 0.08):
+        assert est.orientation_max_std_rad < 0.044 < est.orientation_fallback_std_rad < 0.08
         c = fresh(controller)
         c.repositioned = True
         plant = YawedCubePlant(c, found=EXP4_SEED5_STOWED, target=EXP4_SEED5_FIX, attitude_std=std)
@@ -873,6 +875,65 @@ def test_no_approach_from_the_look_out_takes_the_arm_back_and_plans_there(contro
     assert np.max(np.abs(plant.q[7:10] - STOWED[:3])) < CFG.approach.via_tolerance_rad
     assert rmrc.base_rotation_angle(plant.q) < 0.05         # turned back (0.035 rad)
     assert controller.plan is not None and controller.plan.clearance >= CFG.approach.clearance_m
+
+
+def test_in_servo_an_attitude_far_from_the_planned_axes_turns_the_cage(controller):
+    """exp2_1's cube yawed 30° (not a study scenario; the whole graph, 2026-12-25, sixth
+    session): planned on the world axes (the attitude not certain), its SERVO saw the attitude
+    within 1° at σ 2.4-3.8°, never below estimate.orientation_max_std_rad; the cage stayed
+    squared to the world axes, 30° off the faces, pushed the cube (7 contacts) and the run
+    aborted. In SERVO an attitude below estimate.orientation_fallback_std_rad that is more than
+    estimate.orientation_reject_sigma σ from the cube's axes replaces them, and the cage's roll
+    squares to it; one 5° off at σ 0.05 (within 3σ) does not."""
+    from procan_ros.target_estimator import attitude_difference
+    std = 0.05
+    assert CFG.estimate.orientation_max_std_rad < std < CFG.estimate.orientation_fallback_std_rad
+    for yaw, taken in ((np.radians(30), True), (np.radians(5), False)):
+        c = fresh(controller)
+        plant = YawedCubePlant(c, found=(STOWED, np.zeros(3), np.array([0, 0, 0, 1.0])), target=TARGET,
+                               attitude_std=std, yaw=yaw)
+        for _ in range(int(8.0 / DT)):
+            out = plant.step()
+            if out.phase == "SERVO":
+                break
+        assert out.phase == "SERVO", out.reason
+        assert np.allclose(c.plan.rotation[:, 0], c.plan.direction)
+        for _ in range(3):
+            plant.step()
+        off = [e for e in c.events if "off its axes" in e[2]]
+        cage = c._cage_fit()
+        if taken:
+            assert len(off) == 1 and attitude_difference(c.target_axes, plant.cube) < 1e-6
+            # the cage's roll squares it to the yawed faces: the cube's half width across the
+            # cage's panels (its y and z axes) shrinks (0.075 m inner half width, robot.yaml)
+            def across(r):
+                return ROBOT.cubesat_edge / 2 * max(np.sum(np.abs(plant.cube.T @ r[:, k])) for k in (1, 2))
+            assert across(cage) < across(c.plan.rotation) - 0.01, (across(cage), across(c.plan.rotation))
+        else:
+            assert not off and np.allclose(c.target_axes, np.eye(3))
+
+
+def test_in_servo_an_attitude_that_does_not_fit_the_plans_direction_plans_again(controller):
+    """exp2_1's cube rolled 30° about x (not a study scenario; the whole graph, 2026-12-25,
+    sixth session): taken in SERVO (above), it does not fit the cage at any roll along the plan's
+    direction ([0, 0, 1] tilted 25°, 7.3 cm half width across it against 6.9), and the cage
+    pushed it (2 contacts, no progress, ABORT). Such an attitude sends the cycle back to SCAN,
+    which plans again at once along it (captured in the whole graph at 7.8 s, no contact)."""
+    c = fresh(controller)
+    plant = YawedCubePlant(c, found=(STOWED, np.zeros(3), np.array([0, 0, 0, 1.0])), target=TARGET,
+                           attitude_std=0.05, cube=pin.exp3(np.array([np.radians(30), 0.0, 0.0])))
+    served = False
+    for _ in range(int(8.0 / DT)):
+        out = plant.step()
+        served = served or out.phase == "SERVO"
+        if served and out.phase == "APPROACH":      # planned again
+            break
+    again = [e for e in c.events if "does not fit the cage" in e[2]]
+    assert len(again) == 1 and again[0][1] == "SCAN", c.events
+    assert out.phase == "APPROACH", out.reason
+    fit_half = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
+    _, half = rmrc.cage_rotation(c.plan.direction, c.plan.rotation[:, 1], plant.cube, ROBOT.cubesat_edge / 2)
+    assert half <= fit_half
 
 
 def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatch):
