@@ -85,7 +85,8 @@ common:
     # re-planned for a 2.8 cm shift at 14.4 s and aborted after 2 contacts (docs/experiments-log.md).
     orientation_max_std_rad: 0.03
     # Where the world axes give no feasible approach and the attitude is not below the gate above,
-    # the plan is tried once more along the estimate's attitude if its σ is below this (the world
+    # the plan is tried once more along the estimate's attitude if its σ is below this and it is
+    # more than orientation_reject_sigma σ from the axes taken so far (the world
     # axes first: an attitude that passes this gate and not the one above may still be several
     # degrees off, and the cube axis-aligned). exp4's cube is yawed 45°: back at the stowed fold
     # range fusion's attitude stayed at σ 0.040-0.047 rad (world seed 5, 1.6-2.8° off) and

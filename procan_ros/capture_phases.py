@@ -563,13 +563,16 @@ class CaptureController:
             ready, plan = self._plan(target, inp, self.planning_fallback)
             if ready and plan is None and self.planning_fallback is None and not self.orientation_known \
                     and self.fallback_axes is not None:
-                # nothing along the world axes, the cube's attitude not yet certain: once more
-                # along it (estimate.orientation_fallback_std_rad)
-                self.planning_fallback = self.fallback_axes.copy()
-                self.events.append((now, self.phase.value, "no feasible approach with the world axes: "
-                                                           "planning along the cube's attitude of σ "
-                                                           f"{math.degrees(self.fallback_std):.1f}°"))
-                ready, plan = self._plan(target, inp, self.planning_fallback)
+                off = attitude_difference(self.target_axes, self.fallback_axes)
+                if off > self.cfg.estimate.orientation_reject_sigma * self.fallback_std:
+                    # nothing along the axes taken so far (the world axes), the cube's attitude not
+                    # yet certain but elsewhere: once more along it (estimate.orientation_fallback_std_rad)
+                    self.planning_fallback = self.fallback_axes.copy()
+                    self.events.append((now, self.phase.value, "no feasible approach along the axes taken "
+                                                               "so far: planning along the cube's attitude of σ "
+                                                               f"{math.degrees(self.fallback_std):.1f}° "
+                                                               f"({math.degrees(off):.0f}° from them)"))
+                    ready, plan = self._plan(target, inp, self.planning_fallback)
             if not ready:
                 self.reason = "target found: planning the approach (holding)"
                 return np.zeros(N_JOINTS), {}

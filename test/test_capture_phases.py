@@ -846,7 +846,7 @@ def test_where_the_world_axes_give_no_plan_a_less_certain_attitude_is_tried(cont
         c.repositioned = True
         plant = YawedCubePlant(c, found=EXP4_SEED5_STOWED, target=EXP4_SEED5_FIX, attitude_std=std)
         out = plant.step()
-        tried = [e for e in c.events if "no feasible approach with the world axes" in e[2]]
+        tried = [e for e in c.events if "no feasible approach along the axes taken so far" in e[2]]
         if std < est.orientation_fallback_std_rad:
             assert out.phase == "APPROACH" and len(tried) == 1, out.reason
             assert not c.orientation_known
