@@ -226,6 +226,13 @@ common:
     # inside the clear depth covers half the distance blind before the arm holds.)
     slow_leg_fractions: [0.5]
     fit_margin_m: 0.006
+    # Once planned, a change of the cube's attitude (a certain estimate in APPROACH or SERVO, or
+    # an uncertain one far from the planned axes in SERVO, estimate.orientation_reject_sigma)
+    # that leaves less than this inside the cage along the plan's direction at any roll sends
+    # the cycle back to SCAN, which plans again. exp5_1 with the cube pitched 25° (not a study
+    # scenario) was planned on the world axes; the certain attitude came in APPROACH and left
+    # 7.6 cm half width across the cage (inner 7.5): 1 contact, ABORT at a joint limit.
+    refit_margin_m: 0.003
     standoff_m: 0.14                # pre-capture TCP this far before the target centre (cage mouth 6.4 cm past the TCP clears a 5-7 cm half cube)
     # then these, in order, each only when no plan is feasible at the one before: the shorter
     # straight servo leg turns the base less, but from some find poses nothing clears the cube

@@ -328,6 +328,9 @@ class CaptureController:
         self.orientation_known = axes is not None and ori_std < est.orientation_max_std_rad
         fallback = axes is not None and ori_std < est.orientation_fallback_std_rad
         if self.orientation_known:
+            if self.plan is not None and self.phase in (Phase.APPROACH, Phase.SERVO, Phase.CAPTURE) \
+                    and not inp.captured and not np.array_equal(axes, self.target_axes):
+                self.attitude_refit = True
             self.target_axes = axes
         elif fallback and self.phase in (Phase.SERVO, Phase.CAPTURE) and not inp.captured:
             off = attitude_difference(self.target_axes, axes)
@@ -841,6 +844,8 @@ class CaptureController:
         if reason is not None:
             self._enter(Phase.ABORT, now, reason)
             return np.zeros(N_JOINTS), {}
+        if self._unfit_after_refit(now):
+            return np.zeros(N_JOINTS), {}
         shift = np.linalg.norm(target - self.plan_target) if self.plan_target is not None else 0.0
         if shift > ap.replan_shift_m and math.sqrt(self.fix_var) <= ap.plan_max_std_m:
             # the target moved (or its estimate converged; an uncertain estimate from an odd view
@@ -911,6 +916,25 @@ class CaptureController:
         extent = half * float(np.sum(np.abs(self.target_axes.T @ self.plan.direction)))
         return self.cfg.servo.clear_depth_m + max(0.0, extent - half)
 
+    def _unfit_after_refit(self, now: float) -> bool:
+        """After a change of the cube's axes (:attr:`attitude_refit`): where the cube along the
+        plan's direction leaves less than ``approach.refit_margin_m`` inside the cage at any
+        roll, back to SCAN (it plans again at once on a fresh fix); True then."""
+        if not self.attitude_refit:
+            return False
+        self.attitude_refit = False
+        room = self.robot.tool_cage["inner_width_m"] / 2 - self.cfg.approach.refit_margin_m
+        _, half = rmrc.cage_rotation(self.plan.direction, self.plan.rotation[:, 1], self.target_axes,
+                                     self.robot.cubesat_edge / 2)
+        if half <= room:
+            return False
+        self.tool_close = False
+        self._enter(Phase.SCAN, now, f"the cube at its attitude does not fit the cage along {self.plan.label} "
+                                     f"({half * 100:.1f} cm half width across it): planning again")
+        self.scan_index, self.rescan = 0, True
+        self.backoff_best, self.backoff_blocked = None, False
+        return True
+
     def _servo(self, inp, q, qd, rot, problem):
         now = inp.time
         sv, cp = self.cfg.servo, self.cfg.capture
@@ -927,20 +951,8 @@ class CaptureController:
             self._enter(Phase.RETRACT, now, "captured: retracting with the payload (ω40)")
             self.tool_close = True
             return self._retract(inp, q, qd, rot, problem)
-        if self.attitude_refit:
-            self.attitude_refit = False
-            fit_half = self.robot.tool_cage["inner_width_m"] / 2 - self.cfg.approach.fit_margin_m
-            _, half = rmrc.cage_rotation(a, self.plan.rotation[:, 1], self.target_axes, self.robot.cubesat_edge / 2)
-            if half > fit_half:
-                # along the plan's direction the cube at its new attitude does not fit the
-                # cage at any roll: plan again from here (SCAN plans at once on a fresh fix)
-                self.tool_close = False
-                self._enter(Phase.SCAN, now, f"the cube at its attitude does not fit the cage along "
-                                             f"{self.plan.label} ({half * 100:.1f} cm half width across it): "
-                                             "planning again")
-                self.scan_index, self.rescan = 0, True
-                self.backoff_best, self.backoff_blocked = None, False
-                return np.zeros(N_JOINTS), {}
+        if self._unfit_after_refit(now):
+            return np.zeros(N_JOINTS), {}
         if age > self.cfg.estimate.stale_after_s and not blind_ok:
             self.tool_close = False
             self.dwell_since = None         # the dwell starts again once the fix is fresh

@@ -108,6 +108,7 @@ class ApproachSettings:
     fallback_tilts_rad: Tuple[float, ...] # larger still, in order, only when none of those is feasible
     lean_azimuths_rad: Tuple[float, ...]  # each lean also turned this far about the face normal (0: towards the line of sight)
     fit_margin_m: float                   # the cube's silhouette keeps this far inside the cage
+    refit_margin_m: float                 # ... once planned, less than this left after an attitude change: plan again
     standoff_m: float
     fallback_standoffs_m: Tuple[float, ...]  # in order, each only when nothing is feasible at the one before
     standoff_max_transit_s: float         # standoff_m only for a transit predicted within this (with fallbacks)
@@ -402,7 +403,7 @@ def _parse(raw: dict, preset: Optional[str]) -> ControllerConfig:
                       speed_fraction={"positive": True, "upper": 1.0},
                       min_condition_margin={"nonneg": True}, rotation_cost={"nonneg": True},
                       replan_rotation_margin_rad={"nonneg": True},
-                      blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
+                      blind_s={"nonneg": True}, max_tilt_rad={"nonneg": True}, fit_margin_m={"nonneg": True}, refit_margin_m={"nonneg": True}, cruise_fraction={"nonneg": True, "upper": 1.0},
                       predict_iterations={"positive": True, "integer": True},
                       predict_iterations_max={"positive": True, "integer": True},
                       predict_tolerance_m={"positive": True},

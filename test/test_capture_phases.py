@@ -913,27 +913,35 @@ def test_in_servo_an_attitude_far_from_the_planned_axes_turns_the_cage(controlle
             assert not off and np.allclose(c.target_axes, np.eye(3))
 
 
-def test_in_servo_an_attitude_that_does_not_fit_the_plans_direction_plans_again(controller):
+def test_an_attitude_that_does_not_fit_the_plans_direction_plans_again(controller):
     """exp2_1's cube rolled 30° about x (not a study scenario; the whole graph, 2026-12-25,
     sixth session): taken in SERVO (above), it does not fit the cage at any roll along the plan's
-    direction ([0, 0, 1] tilted 25°, 7.3 cm half width across it against 6.9), and the cage
-    pushed it (2 contacts, no progress, ABORT). Such an attitude sends the cycle back to SCAN,
-    which plans again at once along it (captured in the whole graph at 7.8 s, no contact)."""
-    c = fresh(controller)
-    plant = YawedCubePlant(c, found=(STOWED, np.zeros(3), np.array([0, 0, 0, 1.0])), target=TARGET,
-                           attitude_std=0.05, cube=pin.exp3(np.array([np.radians(30), 0.0, 0.0])))
-    served = False
-    for _ in range(int(8.0 / DT)):
-        out = plant.step()
-        served = served or out.phase == "SERVO"
-        if served and out.phase == "APPROACH":      # planned again
-            break
-    again = [e for e in c.events if "does not fit the cage" in e[2]]
-    assert len(again) == 1 and again[0][1] == "SCAN", c.events
-    assert out.phase == "APPROACH", out.reason
-    fit_half = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.fit_margin_m
-    _, half = rmrc.cage_rotation(c.plan.direction, c.plan.rotation[:, 1], plant.cube, ROBOT.cubesat_edge / 2)
-    assert half <= fit_half
+    direction ([0, 0, 1] tilted 25°, 7.3 cm half width across it), and the cage pushed it (2
+    contacts, no progress, ABORT). Such an attitude, leaving less than approach.refit_margin_m
+    inside the cage, sends the cycle back to SCAN, which plans again at once along it (captured
+    in the whole graph at 7.8 s, no contact); so does a certain attitude that arrives in APPROACH
+    (exp5_1 pitched 25°: 7.6 cm half width across the cage, 1 contact, ABORT before)."""
+    rolled = pin.exp3(np.array([np.radians(30), 0.0, 0.0]))
+    room = ROBOT.tool_cage["inner_width_m"] / 2 - CFG.approach.refit_margin_m
+    for first_std, then_std, where in ((0.05, 0.05, "SERVO"), (0.1, 0.02, "APPROACH")):
+        c = fresh(controller)
+        plant = YawedCubePlant(c, found=(STOWED, np.zeros(3), np.array([0, 0, 0, 1.0])), target=TARGET,
+                               attitude_std=first_std, cube=rolled)
+        planned = False
+        for _ in range(int(8.0 / DT)):
+            out = plant.step()
+            if out.phase == "APPROACH":
+                plant.attitude_std = then_std
+            if planned and out.phase == "APPROACH" and any("does not fit the cage" in e[2] for e in c.events):
+                break           # planned again
+            planned = planned or out.phase == "APPROACH"
+        again = [e for e in c.events if "does not fit the cage" in e[2]]
+        assert len(again) == 1 and again[0][1] == "SCAN", c.events
+        served = [e for e in c.events if e[1] == "SERVO" and e[0] <= again[0][0]]
+        assert bool(served) == (where == "SERVO"), (where, c.events)
+        assert out.phase == "APPROACH", out.reason
+        _, half = rmrc.cage_rotation(c.plan.direction, c.plan.rotation[:, 1], plant.cube, ROBOT.cubesat_edge / 2)
+        assert half <= room
 
 
 def test_the_arm_goes_back_once_then_a_failed_plan_aborts(controller, monkeypatch):

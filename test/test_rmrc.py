@@ -338,6 +338,7 @@ def test_presets_load_with_the_study_gains():
     (("common", "estimate", "velocity_max_std_m"), 0.0, "estimate.velocity_max_std_m"),
     (("common", "estimate", "orientation_fallback_std_rad"), 0.02, "estimate.orientation_fallback_std_rad"),
     (("common", "estimate", "orientation_reject_sigma"), 0.0, "estimate.orientation_reject_sigma"),
+    (("common", "approach", "refit_margin_m"), -0.001, "approach.refit_margin_m"),
     (("common", "approach", "plan_workers"), -1, "approach.plan_workers"),
     (("common", "approach", "plan_workers"), 1.5, "approach.plan_workers"),
     (("common", "rmrc", "dampnig_max"), 0.1, "dampnig_max"),
