@@ -276,7 +276,7 @@ class CaptureController:
         self.fallback_std = float("inf")            # rad, that attitude's σ
         self.planning_fallback: Optional[np.ndarray] = None   # SCAN: the axes of the plan asked along it
         self.attitude_refit = False   # SERVO: the cube's axes changed (is it still fit for the plan?)
-        self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation)
+        self.cage_fit = None      # SERVO: ((plan direction, plan rotation, cube axes), cage rotation, half width)
         self.dwell_since: Optional[float] = None
         self.close_time: Optional[float] = None
         self.attempts = 0
@@ -896,16 +896,17 @@ class CaptureController:
         return rates, info
 
     # SERVO / CAPTURE ----------------------------------------------------
-    def _cage_fit(self) -> np.ndarray:
+    def _cage_fit(self) -> Tuple[np.ndarray, float]:
         """The cage's rotation (world) for the plan's approach direction, its roll fitted to the
         cube's current attitude estimate (it can have moved 10° since the plan: exp5_1), nearest
-        the plan's roll; recomputed only when that estimate changes."""
+        the plan's roll, and the cube's half width across the cage then (m); recomputed only
+        when that estimate changes."""
         key = (self.plan.direction.tobytes(), self.plan.rotation.tobytes(), self.target_axes.tobytes())
         if self.cage_fit is None or self.cage_fit[0] != key:
-            rot, _ = rmrc.cage_rotation(self.plan.direction, self.plan.rotation[:, 1], self.target_axes,
-                                        self.robot.cubesat_edge / 2)
-            self.cage_fit = (key, rot)
-        return self.cage_fit[1]
+            rot, half = rmrc.cage_rotation(self.plan.direction, self.plan.rotation[:, 1], self.target_axes,
+                                           self.robot.cubesat_edge / 2)
+            self.cage_fit = (key, rot, half)
+        return self.cage_fit[1], self.cage_fit[2]
 
     def _clear_depth(self) -> float:
         """Depth to go (m, TCP to the target along the plan's direction) above which the cage's
@@ -924,8 +925,7 @@ class CaptureController:
             return False
         self.attitude_refit = False
         room = self.robot.tool_cage["inner_width_m"] / 2 - self.cfg.approach.refit_margin_m
-        _, half = rmrc.cage_rotation(self.plan.direction, self.plan.rotation[:, 1], self.target_axes,
-                                     self.robot.cubesat_edge / 2)
+        _, half = self._cage_fit()
         if half <= room:
             return False
         self.tool_close = False
@@ -976,7 +976,7 @@ class CaptureController:
         to_target = aim - tcp
         depth = float(np.dot(to_target, a))
         lateral = float(np.linalg.norm(to_target - depth * a))
-        cage_rot = self._cage_fit()
+        cage_rot, _ = self._cage_fit()
         ang = rmrc.rotation_error(trot, cage_rot)
 
         # depth reference: align laterally first, then advance along the tool axis while the

@@ -901,7 +901,7 @@ def test_in_servo_an_attitude_far_from_the_planned_axes_turns_the_cage(controlle
         for _ in range(3):
             plant.step()
         off = [e for e in c.events if "off its axes" in e[2]]
-        cage = c._cage_fit()
+        cage, _ = c._cage_fit()
         if taken:
             assert len(off) == 1 and attitude_difference(c.target_axes, plant.cube) < 1e-6
             # the cage's roll squares it to the yawed faces: the cube's half width across the

@@ -176,8 +176,8 @@ def test_range_fusion_node_tracks_and_counts_bad_input(ros_environment):
     o = last.pose.pose.orientation  # the cube is axis-aligned in world: base_link sees it yawed by -YAW
     q_b = np.array([o.x, o.y, o.z, o.w])
     from scipy.spatial.transform import Rotation
-    from procan_ros.target_estimator import CUBE_SYMMETRIES
+    from procan_ros.target_estimator import attitude_difference
     r_cube_b = Rotation.from_quat(q_b).as_matrix()
-    angle = min(Rotation.from_matrix(r_b @ r_cube_b @ s).magnitude() for s in CUBE_SYMMETRIES)
+    angle = attitude_difference(np.eye(3), r_b @ r_cube_b)
     assert angle < np.radians(5)
     assert "dropped" in out

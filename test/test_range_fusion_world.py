@@ -8,9 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from scipy.spatial.transform import Rotation
-
-from procan_ros.target_estimator import CUBE_SYMMETRIES, SensorModel, TargetTracker
+from procan_ros.target_estimator import SensorModel, TargetTracker, attitude_difference
 from world_sweep import DRIFT_SWEEP, SWEEP_2, evaluate, run_sweep
 
 
@@ -42,7 +40,7 @@ def test_laser_fusion_in_the_world(static_sweep):
     assert covered(on) >= 0.9
     # the cube's attitude comes out too (exp2_1: axis-aligned), modulo its 24 symmetries
     est = tracker.published()
-    angle = min(Rotation.from_matrix(est.orientation @ s).magnitude() for s in CUBE_SYMMETRIES)
+    angle = attitude_difference(np.eye(3), est.orientation)
     assert angle < np.radians(2)
     assert np.all(np.sqrt(np.diag(est.orientation_covariance)) < np.radians(5))
 
